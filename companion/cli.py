@@ -1,0 +1,169 @@
+"""The ``parnav`` command line (contract: ``shared/spec/cli.md``).
+
+Exit status: 0 done, 2 bad input (invalid mission, bad flag, unreadable file; one
+line per problem on stderr, no traceback), 1 runtime failure. With ``--json`` exactly
+one JSON object goes to stdout and the human-readable text to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TextIO
+
+from companion.mission import MissionError, load_mission
+from companion.mission_model import LAWS, Mission
+from companion.offline import MissionInputError, SimulationResult, simulate
+
+EXIT_OK, EXIT_RUNTIME, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class BadInput(Exception):
+    """Reported as one line per problem on stderr, exit 2."""
+
+    def __init__(self, lines: Sequence[str]) -> None:
+        super().__init__("\n".join(lines))
+        self.lines = list(lines)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse's own exit code is 2 as well
+        self.print_usage(sys.stderr)
+        print(f"parnav: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+def _law_list(text: str) -> list[str]:
+    laws = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [s for s in laws if s not in LAWS]
+    if bad or not laws:
+        raise argparse.ArgumentTypeError(
+            f"unknown law(s) {', '.join(bad) or '(none)'}; choose from {', '.join(LAWS)}")
+    return laws
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="parnav", description="3-D parallel-navigation interception for drones.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    v = sub.add_parser("validate", help="check a mission file")
+    v.add_argument("mission", type=Path)
+    v.add_argument("--json", action="store_true", help="print {\"ok\": true} on success")
+
+    s = sub.add_parser("simulate", help="run the offline engagement (no MAVLink)")
+    s.add_argument("mission", type=Path)
+    s.add_argument("--law", choices=LAWS, help="override every vehicle's guidance.law")
+    s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    s.add_argument("--plot", type=Path, metavar="PNG", help="write a 3-D figure of the paths")
+    s.add_argument("--log", type=Path, metavar="FILE", help="write a CSV row per step and vehicle")
+
+    c = sub.add_parser("compare", help="run the mission once per law")
+    c.add_argument("mission", type=Path)
+    c.add_argument("--laws", type=_law_list, default=list(LAWS),
+                   help="comma-separated laws (default: all four)")
+    c.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    c.add_argument("--plot", type=Path, metavar="PNG", help="write a 3-D figure of all laws")
+    return p
+
+
+def _load(path: Path) -> Mission:
+    try:
+        return load_mission(path)
+    except MissionError as exc:
+        raise BadInput([str(p) for p in exc.problems]) from None
+
+
+def _run(mission: Mission, law: str | None) -> SimulationResult:
+    try:
+        return simulate(mission, law=law)
+    except MissionInputError as exc:
+        raise BadInput([f"{mission.source or mission.name}: {exc}"]) from None
+
+
+def _fmt(x: float | None, spec: str = ".2f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _table(rows: list[tuple[str, SimulationResult]], out: TextIO) -> None:
+    header = f"{'law':<13} {'vehicle':<10} {'intercepted':<11} {'time_s':>9} " \
+             f"{'miss_m':>8} {'oracle_s':>9} {'t/oracle':>8}"
+    print(header, file=out)
+    print("-" * len(header), file=out)
+    for label, res in rows:
+        for v in res.vehicles:
+            ratio = v.time_over_oracle
+            print(f"{label:<13} {v.name:<10} {'yes' if v.intercepted else 'no':<11} "
+                  f"{_fmt(v.time_s):>9} {v.miss_distance_m:>8.3f} {_fmt(v.oracle_time_s):>9} "
+                  f"{_fmt(ratio, '.3f'):>8}", file=out)
+
+
+def _write_plot(results: dict[str, SimulationResult], path: Path, title: str) -> None:
+    from companion.plot import plot_results  # matplotlib only when asked for
+
+    try:
+        plot_results(results, path, title)
+    except OSError as exc:
+        raise BadInput([f"{path}: cannot write plot: {exc.strerror}"]) from None
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    _load(args.mission)
+    print(json.dumps({"ok": True}) if args.json else "ok")
+    return EXIT_OK
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    mission = _load(args.mission)
+    result = _run(mission, args.law)
+    human = sys.stderr if args.json else sys.stdout
+    _table([(result.law, result)], human)
+    if args.log:
+        from companion.flight_log import write_csv_log
+
+        try:
+            write_csv_log(result, args.log)
+        except OSError as exc:
+            raise BadInput([f"{args.log}: cannot write log: {exc.strerror}"]) from None
+    if args.plot:
+        _write_plot({result.law: result}, args.plot, f"{mission.name}: {result.law}")
+    if args.json:
+        print(json.dumps(result.summary()))
+    return EXIT_OK
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    mission = _load(args.mission)
+    results = {law: _run(mission, law) for law in args.laws}
+    human = sys.stderr if args.json else sys.stdout
+    _table(list(results.items()), human)
+    if args.plot:
+        _write_plot(results, args.plot, f"{mission.name}: {', '.join(results)}")
+    if args.json:
+        print(json.dumps({"mission": mission.name,
+                          "laws": {k: r.summary() for k, r in results.items()}}))
+    return EXIT_OK
+
+
+COMMANDS = {"validate": cmd_validate, "simulate": cmd_simulate, "compare": cmd_compare}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except BadInput as exc:
+        for line in exc.lines:
+            print(line, file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        return EXIT_RUNTIME
+    except Exception as exc:  # a runtime failure: say what, not a traceback
+        print(f"parnav: runtime failure: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_RUNTIME
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

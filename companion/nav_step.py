@@ -1,0 +1,128 @@
+"""One navigation step: estimate -> guidance -> limits -> (collision guard) -> setpoint.
+
+:func:`nav_step` is pure and synchronous. The offline simulator and the asyncio daemon
+both call it; only what feeds it differs. It returns a frozen :class:`NavStep` with the
+setpoint and every intermediate quantity of the glossary, so logs, tests and the CLI
+read one record.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.mission_model import GuidanceSpec, VehicleSpec
+from estimation.target_estimate import TargetEstimate
+from guidance.baselines import APN, PPN, PurePursuit
+from guidance.frames import M_IL, los_angles
+from guidance.law import Engagement, GuidanceLaw
+from guidance.limits import FlightState, LimitFlags, RateLimits, apply_limits
+from guidance.parallel import ParallelNavigation
+
+
+@dataclass(frozen=True)
+class NavParams:
+    """What the step needs to know about one vehicle."""
+
+    law: GuidanceLaw
+    limits: RateLimits
+    speed_m_s: float  # physical commanded speed |v_V|
+    Ts: float  # s
+
+
+@dataclass(frozen=True)
+class NavStep:
+    k: int
+    t_s: float
+    p_V: np.ndarray  # vehicle position the step used, ENU m
+    v_V: np.ndarray  # vehicle velocity as flown, ENU m/s
+    target: TargetEstimate
+    rho: float  # range, m
+    xi_L: float  # LOS pitch, rad
+    vartheta_L: float  # LOS yaw, rad
+    law: str
+    law_mode: str
+    feasible: bool
+    v_cmd: np.ndarray  # law output, before limits
+    v_setpoint: np.ndarray  # what is sent: after eq (3) (and the guard)
+    flight: FlightState  # polar form of v_setpoint, with the limiter's turn memory
+    limited: LimitFlags
+    rho_dot: float  # predicted over the step with v_setpoint, m/s
+    xi_L_dot: float  # rad/s
+    vartheta_L_dot: float  # rad/s
+
+
+def build_law(spec: GuidanceSpec, negative_speed: bool = False) -> GuidanceLaw:
+    """The law object a vehicle's ``guidance`` block asks for."""
+    if spec.law == "parallel":
+        return ParallelNavigation(
+            case=spec.case,
+            los_pitch=spec.los_pitch,
+            los_yaw=spec.los_yaw,
+            negative_speed=negative_speed,
+        )
+    if spec.law == "ppn":
+        return PPN(N=spec.N)
+    if spec.law == "apn":
+        return APN(N=spec.N)
+    if spec.law == "pure_pursuit":
+        return PurePursuit()
+    raise ValueError(f"unknown guidance law {spec.law!r}")
+
+
+def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None) -> NavParams:
+    """Parameters of the step for a mission vehicle; ``law`` overrides its own."""
+    spec = vehicle.guidance if law is None else GuidanceSpec(
+        law=law,
+        case=vehicle.guidance.case if law == "parallel" else None,
+        los_pitch=vehicle.guidance.los_pitch if law == "parallel" else None,
+        los_yaw=vehicle.guidance.los_yaw if law == "parallel" else None,
+        N=vehicle.guidance.N,
+    )
+    assert vehicle.limits is not None
+    return NavParams(
+        law=build_law(spec, vehicle.speed_m_s < 0),
+        limits=vehicle.limits,
+        speed_m_s=vehicle.physical_speed_m_s,
+        Ts=Ts,
+    )
+
+
+def nav_step(
+    k: int,
+    t_s: float,
+    p_V: np.ndarray,
+    flight: FlightState,
+    target: TargetEstimate,
+    params: NavParams,
+) -> NavStep:
+    """Compute the next velocity setpoint for one vehicle."""
+    v_V = flight.velocity
+    eng = Engagement(
+        p_V=p_V, v_V=v_V, p_G=target.p_m, v_G=target.v_m_s, a_G=target.a_m_s2,
+        speed_m_s=params.speed_m_s, Ts=params.Ts, k=k, t_s=t_s,
+    )
+    cmd = params.law.command(eng)
+    new_flight, flags = apply_limits(flight, cmd.v_cmd, params.limits, params.Ts)
+    v_sp = new_flight.velocity
+
+    r = target.p_m - p_V
+    rho = float(np.linalg.norm(r))
+    xi_L, vartheta_L = (float(a) for a in los_angles(r))
+    e1, e2, e3 = M_IL(xi_L, vartheta_L)
+    v_rel = target.v_m_s - v_sp
+    if rho > 0.0:
+        rho_dot = float(e1 @ v_rel)
+        xi_dot = float(e3 @ v_rel) / rho
+        cos_xi = float(np.cos(xi_L))
+        th_dot = float(e2 @ v_rel) / (rho * cos_xi) if abs(cos_xi) > 1e-12 else float("nan")
+    else:
+        rho_dot = xi_dot = th_dot = 0.0
+    return NavStep(
+        k=k, t_s=t_s, p_V=np.asarray(p_V, dtype=float), v_V=v_V, target=target,
+        rho=rho, xi_L=xi_L, vartheta_L=vartheta_L,
+        law=params.law.name, law_mode=cmd.mode, feasible=cmd.feasible,
+        v_cmd=cmd.v_cmd, v_setpoint=v_sp, flight=new_flight, limited=flags,
+        rho_dot=rho_dot, xi_L_dot=xi_dot, vartheta_L_dot=th_dot,
+    )

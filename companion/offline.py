@@ -1,0 +1,197 @@
+"""The offline engagement simulator (``parnav simulate`` / ``compare``).
+
+It flies the SITL harness's vehicle and target models with the same navigation step
+as the daemon; only the loop around them is different. Time advances in steps of the
+mission's ``sample_time``; every vehicle runs its own step against the shared target,
+and stops at capture (detected continuously within the step) or at ``max_time``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.mission_model import Mission, VehicleSpec
+from companion.nav_step import NavStep, nav_params, nav_step
+from estimation.target_estimate import PerfectMeasurementEstimator
+from guidance.frames import los_angles
+from guidance.intercept import step_approach
+from guidance.oracle import oracle_time_piecewise
+from sitl_harness.models.target import TargetTrajectory
+from sitl_harness.models.vehicle import VehicleDynamics, VehicleState, advance
+
+
+class MissionInputError(ValueError):
+    """The mission is valid YAML of the format but cannot be flown as written."""
+
+    def __init__(self, key_path: str, reason: str) -> None:
+        super().__init__(f"{key_path}: {reason}")
+        self.key_path = key_path
+
+
+class UnsupportedFeature(MissionInputError):
+    """A valid mission key that this simulator cannot honour yet (never ignored)."""
+
+
+@dataclass
+class VehicleRun:
+    name: str
+    law: str
+    intercepted: bool = False
+    time_s: float | None = None
+    miss_distance_m: float = math.inf
+    oracle_time_s: float | None = None
+    path_length_m: float = 0.0
+    collisions: int = 0
+    min_clearance_m: float | None = None
+    intercept_point_m: np.ndarray | None = None
+    infeasible_steps: int = 0
+    steps: list[NavStep] = field(default_factory=list)
+    positions_m: list[np.ndarray] = field(default_factory=list)  # true, ENU, one per step + 1
+
+    def summary(self) -> dict:
+        """The per-vehicle object of ``cli.md`` (simulate --json)."""
+        return {
+            "name": self.name,
+            "law": self.law,
+            "intercepted": self.intercepted,
+            "time_s": None if self.time_s is None else round(self.time_s, 6),
+            "miss_distance_m": round(self.miss_distance_m, 6),
+            "oracle_time_s": None if self.oracle_time_s is None else round(self.oracle_time_s, 6),
+            "path_length_m": round(self.path_length_m, 6),
+            "collisions": self.collisions,
+            "min_clearance_m": self.min_clearance_m,
+        }
+
+    @property
+    def time_over_oracle(self) -> float | None:
+        if self.time_s is None or not self.oracle_time_s:
+            return None
+        return self.time_s / self.oracle_time_s
+
+
+@dataclass
+class SimulationResult:
+    mission: Mission
+    law: str
+    vehicles: list[VehicleRun]
+    target: TargetTrajectory
+    n_steps: int  # steps flown by the longest-running vehicle
+
+    def summary(self) -> dict:
+        return {
+            "mission": self.mission.name,
+            "law": self.law,
+            "sample_time_s": self.mission.sample_time_s,
+            "vehicles": [v.summary() for v in self.vehicles],
+        }
+
+
+def check_supported(mission: Mission) -> None:
+    """Refuse keys whose behaviour is not implemented yet rather than ignore them."""
+    if mission.obstacles:
+        raise UnsupportedFeature("obstacles", "obstacle avoidance is not implemented yet")
+    if mission.map is not None:
+        raise UnsupportedFeature("map", "occupied-cell maps are not implemented yet")
+    if not mission.target.measurement.is_perfect:
+        raise UnsupportedFeature(
+            "target.measurement", "noisy or sparse measurements are not implemented yet")
+    if mission.arrival != "independent":
+        raise UnsupportedFeature("arrival", "synchronous arrival is not implemented yet")
+    if mission.geofence is not None:
+        raise UnsupportedFeature("geofence", "geofences are not implemented yet")
+
+
+def target_trajectory(mission: Mission) -> TargetTrajectory:
+    tg = mission.target
+    return TargetTrajectory(
+        tg.position_m, tg.speed_m_s, mission.sample_time_s,
+        mu_fn=tg.flight_path_angle, varpi_fn=tg.heading, waypoints_m=tg.waypoints_m,
+    )
+
+
+def initial_state(vehicle: VehicleSpec, p_G0: np.ndarray) -> VehicleState:
+    """Initial flown state; heading and flight-path angle default to toward the target."""
+    xi, th = los_angles(np.asarray(p_G0) - vehicle.position_m)
+    mu = vehicle.flight_path_angle_rad if vehicle.flight_path_angle_rad is not None else float(xi)
+    varpi = vehicle.heading_rad if vehicle.heading_rad is not None else float(th)
+    return VehicleState.initial(vehicle.position_m, vehicle.physical_speed_m_s, mu, varpi)
+
+
+def simulate(mission: Mission, law: str | None = None, record: bool = True) -> SimulationResult:
+    """Run the whole engagement; ``law`` overrides every vehicle's guidance law."""
+    check_supported(mission)
+    Ts = mission.sample_time_s
+    R = mission.capture_radius_m
+    K = int(math.ceil(mission.max_time_s / Ts - 1e-9))
+    traj = target_trajectory(mission)
+    try:
+        p_G = traj.positions(K + 1)
+    except ValueError as exc:
+        key = "target.waypoints" if mission.target.waypoints_m else "target"
+        raise MissionInputError(key, str(exc)) from None
+
+    runs: list[VehicleRun] = []
+    states: list[VehicleState] = []
+    params = []
+    dyns = []
+    estimators = []
+    for v in mission.vehicles:
+        p = nav_params(v, Ts, law)
+        params.append(p)
+        dyns.append(VehicleDynamics(v.limits, v.dynamics.time_constant_s,
+                                    v.dynamics.max_accel_m_s2))
+        states.append(initial_state(v, p_G[0]))
+        estimators.append(PerfectMeasurementEstimator())
+        run = VehicleRun(name=v.name, law=p.law.name)
+        run.oracle_time_s = oracle_time_piecewise(
+            p_G, Ts, v.position_m, v.limits.v_max_m_s, R, mission.max_time_s)
+        run.positions_m.append(v.position_m.copy())
+        d0 = float(np.linalg.norm(p_G[0] - v.position_m))
+        run.miss_distance_m = d0
+        if d0 <= R:
+            run.intercepted, run.time_s = True, 0.0
+            run.intercept_point_m = v.position_m.copy()
+        runs.append(run)
+
+    n_flown = 0
+    for k in range(K):
+        active = [i for i, r in enumerate(runs) if not r.intercepted]
+        if not active:
+            break
+        t = k * Ts
+        v_G = (p_G[k + 1] - p_G[k]) / Ts
+        dt = min(Ts, mission.max_time_s - t)
+        n_flown = k + 1
+        for i in active:
+            run, state = runs[i], states[i]
+            estimate = estimators[i].update(t, p_G[k], v_G)
+            step = nav_step(k, t, state.p_m, state.flight, estimate, params[i])
+            new_state = advance(state, step.v_setpoint, dt, dyns[i])
+            run.infeasible_steps += not step.feasible
+            if record:
+                run.steps.append(step)
+            p_G_end = p_G[k] + dt * v_G
+            approach = step_approach(p_G[k] - state.p_m, p_G_end - new_state.p_m, dt, R)
+            run.miss_distance_m = min(run.miss_distance_m, approach.closest_m)
+            if approach.capture_s is not None:
+                s = approach.capture_s
+                frac = s / dt
+                p_hit = state.p_m + frac * (new_state.p_m - state.p_m)
+                run.path_length_m += float(np.linalg.norm(p_hit - state.p_m))
+                run.intercepted, run.time_s = True, t + s
+                run.intercept_point_m = p_hit
+                run.positions_m.append(p_hit)
+            else:
+                run.path_length_m += float(np.linalg.norm(new_state.p_m - state.p_m))
+                run.positions_m.append(new_state.p_m.copy())
+            states[i] = new_state
+    label = law or _common_law(runs)
+    return SimulationResult(mission, label, runs, traj, n_flown)
+
+
+def _common_law(runs: list[VehicleRun]) -> str:
+    laws = {r.law for r in runs}
+    return laws.pop() if len(laws) == 1 else "mixed"

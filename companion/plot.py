@@ -1,0 +1,60 @@
+"""3-D figures of engagements (``--plot PNG``), like the paper's figures 3-10.
+
+matplotlib with the Agg backend (no display needed). Paths are drawn in the mission's
+frame; one colour per law / vehicle, the target in black, intercept points as stars.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from companion.offline import SimulationResult  # noqa: E402
+from guidance.frames import enu_to_ned  # noqa: E402
+
+
+def plot_results(results: dict[str, SimulationResult], path: Path, title: str | None = None) -> None:
+    """Draw every vehicle of every result (keyed by a label such as the law)."""
+    first = next(iter(results.values()))
+    ned = first.mission.frame == "ned"
+    conv = enu_to_ned if ned else np.asarray
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    n_target = max(r.n_steps for r in results.values()) + 1
+    pg = conv(first.target.positions(n_target))
+    ax.plot(pg[:, 0], pg[:, 1], pg[:, 2], color="black", lw=1.5, label="target")
+    ax.scatter(*pg[0], color="black", marker="o", s=25)
+    i = 0
+    for label, res in results.items():
+        for run in res.vehicles:
+            c = colours[i % len(colours)]
+            i += 1
+            pv = conv(np.array(run.positions_m))
+            name = label if len(res.vehicles) == 1 else f"{label}: {run.name}"
+            if run.intercepted:
+                name += f" ({run.time_s:.1f} s)"
+            else:
+                name += " (no intercept)"
+            ax.plot(pv[:, 0], pv[:, 1], pv[:, 2], color=c, lw=1.2, label=name)
+            ax.scatter(*pv[0], color=c, marker="^", s=25)
+            if run.intercept_point_m is not None:
+                ax.scatter(*conv(run.intercept_point_m), color=c, marker="*", s=120,
+                           edgecolor="black", linewidths=0.5)
+    axes = ("north", "east", "down") if ned else ("east", "north", "up")
+    ax.set_xlabel(f"x ({axes[0]}) [m]")
+    ax.set_ylabel(f"y ({axes[1]}) [m]")
+    ax.set_zlabel(f"z ({axes[2]}) [m]")
+    if ned:
+        ax.invert_zaxis()
+    ax.set_title(title or first.mission.name)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,47 @@
+"""The target estimate handed to guidance, and the estimator for perfect measurements.
+
+Guidance never differences raw positions (guidance-math §12): it reads a
+:class:`TargetEstimate`. With the mission's default ``measurement`` (perfect: every
+step, no noise) the simulator measures the target's true position and the velocity
+it holds over the step; :class:`PerfectMeasurementEstimator` passes them through and
+derives the acceleration the APN baseline needs by low-pass filtering velocity
+differences (time constant ``tau_s``), since raw finite differences of a dithering
+target diverge (§7). Noisy, sparse measurements go through the filterpy tracker
+instead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class TargetEstimate:
+    """ENU, SI. ``P`` is the 9x9 covariance of [p, v, a] where known, else None."""
+
+    t_s: float
+    p_m: np.ndarray
+    v_m_s: np.ndarray
+    a_m_s2: np.ndarray
+    P: np.ndarray | None = None
+
+
+@dataclass
+class PerfectMeasurementEstimator:
+    tau_s: float = 1.0
+    _last_t: float | None = field(default=None, init=False)
+    _last_v: np.ndarray | None = field(default=None, init=False)
+    _a: np.ndarray = field(default_factory=lambda: np.zeros(3), init=False)
+
+    def update(self, t_s: float, p_m: np.ndarray, v_m_s: np.ndarray) -> TargetEstimate:
+        v = np.asarray(v_m_s, dtype=float)
+        if self._last_t is not None and t_s > self._last_t:
+            dt = t_s - self._last_t
+            a_raw = (v - self._last_v) / dt
+            alpha = 1.0 - math.exp(-dt / self.tau_s)
+            self._a = self._a + alpha * (a_raw - self._a)
+        self._last_t, self._last_v = t_s, v
+        return TargetEstimate(t_s, np.asarray(p_m, dtype=float), v, self._a.copy())

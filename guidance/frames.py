@@ -1,0 +1,94 @@
+"""Frames, directions and line-of-sight (LOS) geometry.
+
+The guidance core works in the paper's inertial frame I: ENU, z up (guidance-math §1).
+MAVLink local frames are NED; :func:`enu_to_ned` / :func:`ned_to_enu` are the only
+place where the two meet. Every function accepts arrays whose last axis has length 3
+and broadcasts over leading axes, so a batch of engagements goes through in one call.
+
+Glossary: ``xi_L`` LOS pitch, ``vartheta_L`` LOS yaw, ``M_IL`` rotation I -> LOS frame
+(eq 19); see ``guidance/GLOSSARY.md``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def enu_to_ned(v: np.ndarray) -> np.ndarray:
+    """(east, north, up) -> (north, east, down). Its own inverse."""
+    return np.asarray(v, dtype=float) @ _ENU_NED.T
+
+
+def ned_to_enu(v: np.ndarray) -> np.ndarray:
+    """(north, east, down) -> (east, north, up)."""
+    return np.asarray(v, dtype=float) @ _ENU_NED.T
+
+
+def direction(elevation_rad: np.ndarray | float, azimuth_rad: np.ndarray | float) -> np.ndarray:
+    """``d(a, b) = (cos a cos b, cos a sin b, sin a)`` (guidance-math §1, eqs 1-2)."""
+    a = np.asarray(elevation_rad, dtype=float)
+    b = np.asarray(azimuth_rad, dtype=float)
+    ca = np.cos(a)
+    return np.stack([ca * np.cos(b), ca * np.sin(b), np.sin(a)], axis=-1)
+
+
+def angles(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Elevation and azimuth of ``v``: ``(atan2(v_z, hypot(v_x, v_y)), atan2(v_y, v_x))``."""
+    v = np.asarray(v, dtype=float)
+    return np.arctan2(v[..., 2], np.hypot(v[..., 0], v[..., 1])), np.arctan2(v[..., 1], v[..., 0])
+
+
+def norm(v: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.sum(np.asarray(v) ** 2, axis=-1))
+
+
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.sum(np.asarray(a) * np.asarray(b), axis=-1)
+
+
+def unit(v: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
+    """``v / |v|``; where ``|v|`` is 0 the result is ``fallback`` (default +x)."""
+    v = np.asarray(v, dtype=float)
+    n = norm(v)[..., None]
+    fb = np.array([1.0, 0.0, 0.0]) if fallback is None else np.asarray(fallback, dtype=float)
+    safe = np.where(n > 0.0, n, 1.0)
+    return np.where(n > 0.0, v / safe, fb)
+
+
+def los_angles(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """LOS pitch ``xi_L`` and yaw ``vartheta_L`` of ``r = p_G - p_V`` (§1)."""
+    return angles(r)
+
+
+def M_IL(xi_L: np.ndarray | float, vartheta_L: np.ndarray | float) -> np.ndarray:
+    """Rotation from inertial to LOS components, eq (19): rows e1, e2, e3.
+
+    ``e1 = d(xi_L, vartheta_L)`` (along the LOS), ``e2 = (-sin th, cos th, 0)``,
+    ``e3 = (-sin xi cos th, -sin xi sin th, cos xi)``; ``v^L = M_IL v^I`` and
+    ``M_IL^-1 = M_IL^T`` (guidance-math §1).
+    """
+    xi = np.asarray(xi_L, dtype=float)
+    th = np.asarray(vartheta_L, dtype=float)
+    cx, sx, ct, st = np.cos(xi), np.sin(xi), np.cos(th), np.sin(th)
+    zero = np.zeros_like(cx * ct)
+    e1 = np.stack([cx * ct, cx * st, sx + zero], axis=-1)
+    e2 = np.stack([-st + zero, ct + zero, zero], axis=-1)
+    e3 = np.stack([-sx * ct, -sx * st, cx + zero], axis=-1)
+    return np.stack([e1, e2, e3], axis=-2)
+
+
+def rotate(v: np.ndarray, axis_unit: np.ndarray, angle_rad: np.ndarray | float) -> np.ndarray:
+    """Rodrigues rotation of ``v`` about the unit ``axis_unit`` by ``angle_rad``."""
+    v = np.asarray(v, dtype=float)
+    k = np.asarray(axis_unit, dtype=float)
+    a = np.asarray(angle_rad, dtype=float)[..., None]
+    return v * np.cos(a) + np.cross(k, v) * np.sin(a) + k * dot(k, v)[..., None] * (1 - np.cos(a))
+
+
+def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray:
+    """Wrap onto (-pi, pi]."""
+    a = np.asarray(angle_rad, dtype=float)
+    w = np.remainder(a + np.pi, 2 * np.pi) - np.pi
+    return np.where(w == -np.pi, np.pi, w)

@@ -1,0 +1,195 @@
+"""Parallel navigation (keep the LOS direction constant), guidance-math §3-§5.
+
+Three layers, each tested against the others:
+
+* :func:`parallel_velocity` - the recommended vector form (§3.1).
+* :func:`table1_velocity` - the four cases of the paper's Table 1 (eqs 14-17, also
+  21-22), evaluated literally in LOS-frame angles (§3.2). They are one law: every
+  case gives the vector form's velocity (tests check this on random geometries).
+* :func:`los_shaping` - the perpendicular term that turns the LOS toward commanded
+  approach angles ``los_pitch`` / ``los_yaw`` (§5), expressed as a change of the target
+  velocity that the law copies, so it composes with either form.
+
+Departures from the paper (all from ``guidance-math.md``):
+eq 4 / 7 use LOS-frame angles (eta, sigma), not inertial (mu, varpi); ``M_IL`` comes
+from the measured LOS every step (eq 20 leaves it unspecified; fixed angles miss by
+84.5 m); speeds in cases 3-4 are negative only in the algebra, the physical velocity
+is the same as case 1 (Table 1 is one law); the infeasible case ``|g_perp| > v_V``
+(arcsin argument > 1), which the paper excludes by Assumption 1, falls back to pure
+pursuit and is flagged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from guidance.frames import M_IL, angles, direction, dot, los_angles, norm, unit
+from guidance.law import Engagement, LawCommand
+
+K_L_DEFAULT = 0.5  # LOS-shaping gain, 1/s (§5)
+SHAPING_RESERVE = 0.15  # fraction of v_V kept for closing while shaping (§5)
+
+
+def _perp(v: np.ndarray, e: np.ndarray) -> np.ndarray:
+    return v - dot(v, e)[..., None] * e
+
+
+def parallel_velocity(e: np.ndarray, v_G: np.ndarray, v_V: float) -> tuple[np.ndarray, bool]:
+    """§3.1: ``v_cmd = g_perp + sqrt(v_V^2 - |g_perp|^2) e`` with ``g_perp`` the target
+    velocity perpendicular to the unit LOS ``e``.
+
+    The relative velocity is then parallel to ``e``: both LOS rates vanish (eq 6) and
+    ``rho_dot = v_G.e - sqrt(v_V^2 - |g_perp|^2) <= -(v_V - v_G)`` (Theorem 3.1 as
+    corrected). Returns ``(v_cmd, feasible)``; when ``|g_perp| > v_V`` no collision
+    course exists and the fallback is pure pursuit ``v_V e``.
+    """
+    g_perp = _perp(v_G, e)
+    radial2 = v_V**2 - dot(g_perp, g_perp)
+    if radial2 < 0.0:
+        return v_V * e, False
+    return g_perp + np.sqrt(radial2) * e, True
+
+
+def table1_velocity(
+    case: int, e: np.ndarray, v_G: np.ndarray, v_V_signed: float
+) -> tuple[np.ndarray, bool]:
+    """Eqs 14-17 literally, with the target's velocity angles in the LOS frame (§3.2).
+
+    ``M = M_IL`` from the measured LOS ``e``; ``(eta_G, sigma_G) = angles(M v_G)``;
+    ``jiao1 = arcsin(v_G/v_V sin eta_G)``,
+    ``jiao2 = arcsin(v_G cos eta_G sin sigma_G / (v_V cos jiao1))`` (eqs 21-22), and
+
+    ============  ==========  ===============  ================
+    case          sign v_V    eta_V            sigma_V
+    ============  ==========  ===============  ================
+    1 (eq 14)     > 0         jiao1            jiao2
+    2 (eq 15)     > 0         pi - jiao1       pi + jiao2
+    3 (eq 16)     < 0         jiao1            pi - jiao2
+    4 (eq 17)     < 0         pi - jiao1       -jiao2
+    ============  ==========  ===============  ================
+
+    ``v^L = v_V d(eta_V, sigma_V)`` and ``v^I = M^T v^L`` (eq 18). The sign of
+    ``v_V_signed`` is forced to the case's sign; its magnitude is the speed.
+    Returns ``(v_cmd, feasible)``; an arcsin argument outside [-1, 1] is infeasible
+    and falls back to pure pursuit.
+    """
+    if case not in (1, 2, 3, 4):
+        raise ValueError(f"Table 1 has cases 1-4, not {case!r}")
+    speed = abs(v_V_signed)
+    v_V = speed if case in (1, 2) else -speed
+    xi_L, vartheta_L = los_angles(e)
+    M = M_IL(xi_L, vartheta_L)
+    v_G_L = M @ v_G
+    v_G_abs = float(norm(v_G))
+    eta_G, sigma_G = angles(v_G_L)
+    arg1 = v_G_abs / v_V * np.sin(eta_G)
+    if abs(arg1) > 1.0 or speed == 0.0:
+        return speed * e, False
+    jiao1 = np.arcsin(arg1)
+    arg2 = v_G_abs * np.cos(eta_G) * np.sin(sigma_G) / (v_V * np.cos(jiao1))
+    if abs(arg2) > 1.0 + 1e-12:
+        return speed * e, False
+    jiao2 = np.arcsin(np.clip(arg2, -1.0, 1.0))
+    eta_V, sigma_V = {
+        1: (jiao1, jiao2),
+        2: (np.pi - jiao1, np.pi + jiao2),
+        3: (jiao1, np.pi - jiao2),
+        4: (np.pi - jiao1, -jiao2),
+    }[case]
+    v_L = v_V * direction(eta_V, sigma_V)
+    return M.T @ v_L, True
+
+
+def los_shaping(
+    e: np.ndarray,
+    rho: float,
+    v_G: np.ndarray,
+    v_V: float,
+    e_c: np.ndarray,
+    Ts: float,
+    k_L: float = K_L_DEFAULT,
+) -> np.ndarray:
+    """§5: the perpendicular velocity ``s u`` that rotates the LOS toward ``e_c``.
+
+    ``phi = angle(e, e_c)``, ``t_hat = unit(e_c - (e.e_c) e)``,
+    ``u = -rho omega t_hat`` with ``omega = min(k_L phi, phi / Ts)``, and ``s`` the
+    largest value in [0, 1] with
+    ``|g_perp + s u|^2 <= v_V^2 - (max(v_G.e, 0) + 0.15 v_V)^2``, so that shaping never
+    takes the closing speed below 15 % of v_V. The law then treats ``v_G + s u`` as the
+    target velocity (the vehicle adds ``s u`` to what it copies), which makes the
+    relative velocity ``-s u``: the LOS turns toward ``e_c`` at rate ``s omega``.
+    ``phi = 0`` gives zero, i.e. plain parallel navigation.
+    """
+    cos_phi = float(np.clip(dot(e, e_c), -1.0, 1.0))
+    phi = float(np.arccos(cos_phi))
+    if phi < 1e-12 or rho <= 0.0:
+        return np.zeros(3)
+    t_raw = e_c - cos_phi * e
+    if norm(t_raw) < 1e-12:  # e_c opposite e: any perpendicular direction will do
+        t_raw = np.cross(e, [0.0, 0.0, 1.0])
+        if norm(t_raw) < 1e-12:
+            t_raw = np.cross(e, [1.0, 0.0, 0.0])
+    t_hat = unit(t_raw)
+    omega = min(k_L * phi, phi / Ts)
+    u = -rho * omega * t_hat
+    g_perp = _perp(v_G, e)
+    budget = v_V**2 - (max(float(dot(v_G, e)), 0.0) + SHAPING_RESERVE * v_V) ** 2
+    c = float(dot(g_perp, g_perp)) - budget
+    if budget <= 0.0 or c > 0.0:
+        return np.zeros(3)
+    a = float(dot(u, u))
+    b = 2.0 * float(dot(g_perp, u))
+    # largest root of a s^2 + b s + c = 0 (c <= 0, so real and >= 0)
+    s = (-b + np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
+    return float(np.clip(s, 0.0, 1.0)) * u
+
+
+AngleFn = Callable[[float, float], float]
+
+
+@dataclass(frozen=True)
+class ParallelNavigation:
+    """The parallel-navigation law with optional commanded approach angles.
+
+    ``case`` None evaluates the vector form (mission ``case: auto``); 1-4 the literal
+    Table 1 branch. ``los_pitch`` / ``los_yaw`` are functions of ``(k, t)`` (compiled
+    mission expressions) giving the commanded LOS ``xi_L`` / ``vartheta_L``; where one is
+    missing, the current LOS angle is used for it.
+    """
+
+    case: int | None = None
+    los_pitch: AngleFn | None = None
+    los_yaw: AngleFn | None = None
+    k_L: float = K_L_DEFAULT
+    negative_speed: bool = False  # the mission wrote v_V < 0 (cases 3-4)
+    name: str = "parallel"
+
+    def command(self, eng: Engagement) -> LawCommand:
+        r = eng.p_G - eng.p_V
+        rho = float(norm(r))
+        if rho == 0.0:
+            return LawCommand(np.zeros(3), True, "at_target")
+        e = r / rho
+        v_G = np.asarray(eng.v_G, dtype=float)
+        shaped = False
+        if self.los_pitch is not None or self.los_yaw is not None:
+            xi_now, th_now = los_angles(e)
+            xi_c = float(self.los_pitch(eng.k, eng.t_s)) if self.los_pitch else float(xi_now)
+            th_c = float(self.los_yaw(eng.k, eng.t_s)) if self.los_yaw else float(th_now)
+            su = los_shaping(e, rho, v_G, eng.speed_m_s, direction(xi_c, th_c), eng.Ts, self.k_L)
+            shaped = bool(np.any(su != 0.0))
+            v_G = v_G + su
+        if self.case is None:
+            v_cmd, ok = parallel_velocity(e, v_G, eng.speed_m_s)
+            mode = "vector"
+        else:
+            v_cmd, ok = table1_velocity(self.case, e, v_G, eng.speed_m_s)
+            mode = f"case{self.case}"
+        if not ok:
+            mode = "pursuit_fallback"
+        elif shaped:
+            mode += "+shaping"
+        return LawCommand(np.asarray(v_cmd, dtype=float), ok, mode)

@@ -1,0 +1,70 @@
+"""The vehicle kinematic model flown by the offline simulator and the SITL harness.
+
+Eq (1) / (20): ``p(k+1) = p(k) + Ts v``, where ``v`` is the velocity setpoint after
+constraint (3) (speed bounds, M1, M2: :func:`guidance.limits.apply_limits`) and after
+an optional first-order response: ``v_dot = (v_sp - v) / tau`` solved exactly over the
+step, with ``|dv/dt| <= max_accel``. ``tau = 0`` and no acceleration bound is the
+paper's ideal vehicle, which flies the limited setpoint at once. With a lag, the
+position advances with the mean of the old and new velocity (trapezoid).
+
+The model knows nothing about guidance; it only enforces what the airframe can do,
+so a MAVLink client that sends arbitrary setpoints to the harness is held to the same
+envelope as the companion's own step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from guidance.limits import FlightState, RateLimits, apply_limits
+
+
+@dataclass(frozen=True)
+class VehicleDynamics:
+    limits: RateLimits = RateLimits()
+    time_constant_s: float = 0.0
+    max_accel_m_s2: float | None = None
+
+    @property
+    def ideal(self) -> bool:
+        return self.time_constant_s <= 0.0 and self.max_accel_m_s2 is None
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """Position and velocity in ENU plus the polar flight state of eq (1)."""
+
+    p_m: np.ndarray
+    v_m_s: np.ndarray
+    flight: FlightState
+
+    @classmethod
+    def initial(cls, p_m: np.ndarray, speed_m_s: float, mu_rad: float, varpi_rad: float):
+        flight = FlightState(float(speed_m_s), float(mu_rad), float(varpi_rad))
+        return cls(np.asarray(p_m, dtype=float).copy(), flight.velocity, flight)
+
+
+def advance(state: VehicleState, v_setpoint: np.ndarray, dt: float,
+            dyn: VehicleDynamics) -> VehicleState:
+    """Fly ``v_setpoint`` (ENU, m/s) for ``dt`` seconds."""
+    flight, _ = apply_limits(state.flight, v_setpoint, dyn.limits, dt)
+    v_target = flight.velocity
+    if dyn.ideal:
+        return VehicleState(state.p_m + dt * v_target, v_target, flight)
+    v0 = state.v_m_s
+    if dyn.time_constant_s > 0.0:
+        v1 = v_target + (v0 - v_target) * math.exp(-dt / dyn.time_constant_s)
+    else:
+        v1 = v_target
+    if dyn.max_accel_m_s2 is not None:
+        dv = v1 - v0
+        n = float(np.linalg.norm(dv))
+        cap = dyn.max_accel_m_s2 * dt
+        if n > cap:
+            v1 = v0 + dv * (cap / n)
+    p1 = state.p_m + 0.5 * dt * (v0 + v1)
+    flown = FlightState.from_velocity(v1, flight.mu_rad, flight.varpi_rad)
+    return VehicleState(p1, v1, replace(flown, turn_sign=flight.turn_sign))
