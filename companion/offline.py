@@ -125,7 +125,7 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True) -> S
     check_supported(mission)
     Ts = mission.sample_time_s
     R = mission.capture_radius_m
-    K = int(math.ceil(mission.max_time_s / Ts - 1e-9))
+    K = math.ceil(mission.max_time_s / Ts - 1e-9)
     traj = target_trajectory(mission)
     try:
         p_G = traj.positions(K + 1)

@@ -11,14 +11,16 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from companion.offline import SimulationResult  # noqa: E402
-from guidance.frames import enu_to_ned  # noqa: E402
+from companion.offline import SimulationResult
+from guidance.frames import enu_to_ned
 
 
-def plot_results(results: dict[str, SimulationResult], path: Path, title: str | None = None) -> None:
+def plot_results(
+    results: dict[str, SimulationResult], path: Path, title: str | None = None
+) -> None:
     """Draw every vehicle of every result (keyed by a label such as the law)."""
     first = next(iter(results.values()))
     ned = first.mission.frame == "ned"

@@ -11,6 +11,8 @@ Glossary: ``xi_L`` LOS pitch, ``vartheta_L`` LOS yaw, ``M_IL`` rotation I -> LOS
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -28,6 +30,10 @@ def ned_to_enu(v: np.ndarray) -> np.ndarray:
 
 def direction(elevation_rad: np.ndarray | float, azimuth_rad: np.ndarray | float) -> np.ndarray:
     """``d(a, b) = (cos a cos b, cos a sin b, sin a)`` (guidance-math §1, eqs 1-2)."""
+    if isinstance(elevation_rad, float | int) and isinstance(azimuth_rad, float | int):
+        ca = math.cos(elevation_rad)  # scalar fast path: the per-step hot loop
+        return np.array([ca * math.cos(azimuth_rad), ca * math.sin(azimuth_rad),
+                         math.sin(elevation_rad)])
     a = np.asarray(elevation_rad, dtype=float)
     b = np.asarray(azimuth_rad, dtype=float)
     ca = np.cos(a)
@@ -69,6 +75,10 @@ def M_IL(xi_L: np.ndarray | float, vartheta_L: np.ndarray | float) -> np.ndarray
     ``e3 = (-sin xi cos th, -sin xi sin th, cos xi)``; ``v^L = M_IL v^I`` and
     ``M_IL^-1 = M_IL^T`` (guidance-math §1).
     """
+    if isinstance(xi_L, float | int) and isinstance(vartheta_L, float | int):
+        cx, sx = math.cos(xi_L), math.sin(xi_L)
+        ct, st = math.cos(vartheta_L), math.sin(vartheta_L)
+        return np.array([[cx * ct, cx * st, sx], [-st, ct, 0.0], [-sx * ct, -sx * st, cx]])
     xi = np.asarray(xi_L, dtype=float)
     th = np.asarray(vartheta_L, dtype=float)
     cx, sx, ct, st = np.cos(xi), np.sin(xi), np.cos(th), np.sin(th)
@@ -89,6 +99,9 @@ def rotate(v: np.ndarray, axis_unit: np.ndarray, angle_rad: np.ndarray | float) 
 
 def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray:
     """Wrap onto (-pi, pi]."""
+    if isinstance(angle_rad, float | int):
+        w = math.remainder(angle_rad, 2 * math.pi)  # in [-pi, pi]
+        return np.float64(math.pi if w == -math.pi else w)
     a = np.asarray(angle_rad, dtype=float)
     w = np.remainder(a + np.pi, 2 * np.pi) - np.pi
     return np.where(w == -np.pi, np.pi, w)

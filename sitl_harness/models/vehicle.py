@@ -15,7 +15,7 @@ envelope as the companion's own step.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -24,7 +24,7 @@ from guidance.limits import FlightState, RateLimits, apply_limits
 
 @dataclass(frozen=True)
 class VehicleDynamics:
-    limits: RateLimits = RateLimits()
+    limits: RateLimits = field(default_factory=RateLimits)
     time_constant_s: float = 0.0
     max_accel_m_s2: float | None = None
 

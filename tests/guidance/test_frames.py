@@ -30,7 +30,7 @@ def test_angles_invert_direction(rng):
     b = rng.uniform(-3.1, 3.1, 1000)
     a2, b2 = angles(direction(a, b) * 7.0)
     assert np.allclose(a, a2) and np.allclose(b, b2)
-    xi, th = los_angles(np.array([0.0, 0.0, 5.0]))
+    xi, _ = los_angles(np.array([0.0, 0.0, 5.0]))
     assert math.isclose(float(xi), math.pi / 2)
 
 

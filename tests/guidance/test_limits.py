@@ -55,7 +55,7 @@ def test_command_behind_keeps_previous_turn_sign():
 def test_vertical_and_zero_commands_hold_angles():
     lim = RateLimits(0.1, 10.0, 1.0, 1.0)
     state = FlightState(5.0, 0.2, 1.3)
-    up, flags = apply_limits(state, np.array([0.0, 0.0, 8.0]), lim, 0.1)
+    up, _ = apply_limits(state, np.array([0.0, 0.0, 8.0]), lim, 0.1)
     assert math.isclose(up.varpi_rad, 1.3) and math.isclose(up.mu_rad, 0.3)
     zero, _ = apply_limits(state, np.zeros(3), lim, 0.1)
     assert (zero.mu_rad, zero.varpi_rad) == (0.2, 1.3)

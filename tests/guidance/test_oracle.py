@@ -27,7 +27,7 @@ def test_piecewise_oracle_equals_collision_triangle(rng):
         V = direction(rng.uniform(-1.5, 1.5), rng.uniform(-3, 3)) * v * rng.uniform(0, 0.9)
         Ts = rng.choice([0.05, 0.1, 1.0])
         expected = collision_triangle_time(p_G0 - p_V0, V, v, 0.5)
-        n = int(math.ceil(expected / Ts)) + 3
+        n = math.ceil(expected / Ts) + 3
         p_G = p_G0 + np.arange(n + 1)[:, None] * Ts * V
         t = oracle_time_piecewise(p_G, Ts, p_V0, v, 0.5, n * Ts)
         assert t == pytest.approx(expected, abs=1e-9)
@@ -55,7 +55,8 @@ def test_oracle_none_when_unreachable():
 def test_parallel_navigation_reaches_oracle_against_constant_velocity(mission_factory, rng):
     for _ in range(8):
         m = mission_factory(
-            p_V=rng.uniform(-50, 50, 3), p_G=rng.uniform(-400, 400, 3) + [0, 0, 500],
+            p_V=rng.uniform(-50, 50, 3),
+            p_G=rng.uniform(-400, 400, 3) + np.array([0.0, 0.0, 500.0]),
             speed=20.0, v_G=20.0 * rng.uniform(0.2, 0.9),
             target_fpa=float(rng.uniform(-0.5, 0.5)), target_heading=float(rng.uniform(-3, 3)),
             Ts=0.05, R=1.0,

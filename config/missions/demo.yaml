@@ -1,0 +1,26 @@
+# The demo engagement: a quadrotor-sized pursuer against a weaving, climbing target.
+# Short (about half a minute) and easy to see in the plot. Rate limits are those of a
+# nimble multirotor; the first-order velocity lag is left at 0 here (the SITL harness
+# flies its own response).
+name: demo
+frame: enu
+sample_time: 0.05
+max_time: 90
+capture_radius: 1.0
+vehicles:
+  - name: chaser
+    position: [0, 0, 30]
+    speed: 16
+    limits:
+      v_min: 0.5
+      v_max: 16
+      M1: 1.0
+      M2: 1.2
+    guidance:
+      law: parallel
+      N: 3
+target:
+  position: [260, 140, 50]
+  speed: 7
+  flight_path_angle: "0.12*sin(0.35*t)"
+  heading: "2.2 + 0.5*sin(0.3*t)"
