@@ -39,3 +39,14 @@ def test_wrap_onto_half_open_interval():
     assert float(wrap_pi(-math.pi)) == math.pi
     assert math.isclose(float(wrap_pi(3 * math.pi / 2)), -math.pi / 2)
     assert math.isclose(float(wrap_pi(-7.0)), -7.0 + 2 * math.pi)
+
+
+def test_geodetic_round_trip_and_direction(rng):
+    from guidance.geodesy import GeodeticOrigin
+
+    o = GeodeticOrigin(47.397742, 8.545594, 488.0)
+    for _ in range(50):
+        p = rng.uniform(-2000, 2000, 3)
+        assert np.allclose(o.geodetic_to_ned(*o.ned_to_geodetic(p)), p, atol=1e-6)
+    lat, lon, alt = o.ned_to_geodetic(np.array([100.0, 0.0, -30.0]))
+    assert lat > o.lat_deg and abs(lon - o.lon_deg) < 1e-9 and abs(alt - 518.0) < 0.01
