@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.mission_model import Mission, VehicleSpec
-from companion.nav_step import NavStep, nav_params, nav_step
-from estimation.target_estimate import PerfectMeasurementEstimator
+from companion.nav_step import NavStep, nav_params
+from companion.navigator import Navigator
 from guidance.frames import los_angles
 from guidance.intercept import step_approach
 from guidance.oracle import oracle_time_piecewise
@@ -135,16 +135,14 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True) -> S
 
     runs: list[VehicleRun] = []
     states: list[VehicleState] = []
-    params = []
+    navigators: list[Navigator] = []
     dyns = []
-    estimators = []
     for v in mission.vehicles:
         p = nav_params(v, Ts, law)
-        params.append(p)
+        navigators.append(Navigator(p))
         dyns.append(VehicleDynamics(v.limits, v.dynamics.time_constant_s,
                                     v.dynamics.max_accel_m_s2))
         states.append(initial_state(v, p_G[0]))
-        estimators.append(PerfectMeasurementEstimator())
         run = VehicleRun(name=v.name, law=p.law.name)
         run.oracle_time_s = oracle_time_piecewise(
             p_G, Ts, v.position_m, v.limits.v_max_m_s, R, mission.max_time_s)
@@ -167,8 +165,8 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True) -> S
         n_flown = k + 1
         for i in active:
             run, state = runs[i], states[i]
-            estimate = estimators[i].update(t, p_G[k], v_G)
-            step = nav_step(k, t, state.p_m, state.flight, estimate, params[i])
+            estimate = navigators[i].measure(t, p_G[k], v_G)
+            step = navigators[i].step(k, t, state.p_m, state.flight, estimate)
             new_state = advance(state, step.v_setpoint, dt, dyns[i])
             run.infeasible_steps += not step.feasible
             if record:

@@ -45,3 +45,13 @@ class PerfectMeasurementEstimator:
             self._a = self._a + alpha * (a_raw - self._a)
         self._last_t, self._last_v = t_s, v
         return TargetEstimate(t_s, np.asarray(p_m, dtype=float), v, self._a.copy())
+
+
+def predict(estimate: TargetEstimate, t_s: float) -> TargetEstimate:
+    """Constant-acceleration extrapolation of ``estimate`` to time ``t_s``."""
+    dt = t_s - estimate.t_s
+    if dt == 0.0:
+        return estimate
+    p = estimate.p_m + dt * estimate.v_m_s + 0.5 * dt * dt * estimate.a_m_s2
+    v = estimate.v_m_s + dt * estimate.a_m_s2
+    return TargetEstimate(t_s, p, v, estimate.a_m_s2, estimate.P)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from guidance.frames import dot, norm, rotate, unit
+from guidance.frames import cross, dot, norm, rotate, unit
 from guidance.law import Engagement, LawCommand
 
 
@@ -27,7 +27,7 @@ def _geometry(eng: Engagement) -> tuple[np.ndarray, float, np.ndarray, np.ndarra
     rho = float(norm(r))
     e = r / rho if rho > 0 else np.array([1.0, 0.0, 0.0])
     v_rel = np.asarray(eng.v_G, dtype=float) - np.asarray(eng.v_V, dtype=float)
-    Omega = np.cross(r, v_rel) / rho**2 if rho > 0 else np.zeros(3)
+    Omega = cross(r, v_rel) / rho**2 if rho > 0 else np.zeros(3)
     return e, rho, v_rel, Omega
 
 
@@ -41,7 +41,7 @@ def _turn(u: np.ndarray, a_perp: np.ndarray, speed: float, Ts: float) -> np.ndar
     mag = float(norm(a_perp))
     if mag < 1e-12 or speed <= 0.0:
         return u
-    axis = unit(np.cross(u, a_perp))
+    axis = unit(cross(u, a_perp))
     return rotate(u, axis, mag / speed * Ts)
 
 
@@ -76,7 +76,7 @@ class APN:
     def command(self, eng: Engagement) -> LawCommand:
         e, _, v_rel, Omega = _geometry(eng)
         V_c = -float(dot(e, v_rel))
-        a = self.N * V_c * np.cross(Omega, e)
+        a = self.N * V_c * cross(Omega, e)
         a_G = np.asarray(eng.a_G, dtype=float)
         a = a + 0.5 * self.N * (a_G - dot(a_G, e) * e)
         u = _flight_direction(eng, e)

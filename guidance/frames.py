@@ -89,12 +89,23 @@ def M_IL(xi_L: np.ndarray | float, vartheta_L: np.ndarray | float) -> np.ndarray
     return np.stack([e1, e2, e3], axis=-2)
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis (a hand-written 3-vector path: ``np.cross`` costs
+    tens of microseconds per call, a large share of one navigation step)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.ndim == 1 and b.ndim == 1:
+        return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                         a[0] * b[1] - a[1] * b[0]])
+    return np.cross(a, b)
+
+
 def rotate(v: np.ndarray, axis_unit: np.ndarray, angle_rad: np.ndarray | float) -> np.ndarray:
     """Rodrigues rotation of ``v`` about the unit ``axis_unit`` by ``angle_rad``."""
     v = np.asarray(v, dtype=float)
     k = np.asarray(axis_unit, dtype=float)
     a = np.asarray(angle_rad, dtype=float)[..., None]
-    return v * np.cos(a) + np.cross(k, v) * np.sin(a) + k * dot(k, v)[..., None] * (1 - np.cos(a))
+    return v * np.cos(a) + cross(k, v) * np.sin(a) + k * dot(k, v)[..., None] * (1 - np.cos(a))
 
 
 def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray:

@@ -12,11 +12,19 @@ vector and returns the velocity the vehicle can actually fly next step:
    the command is within ``BEHIND_BAND_RAD`` of straight behind, the previous turn sign
    is kept so the vehicle does not dither between left and right turns.
 5. A vertical (or zero) command holds the heading; a zero command holds both angles.
+6. From (near) standstill, ``v <= v_min``, the angles of eq (3) are undefined (a
+   hovering multirotor can leave in any direction): the rate bounds start to apply
+   once the vehicle moves.
 
-Zenith: the heading is singular at ``mu = +-pi/2`` (``varpi_dot = omega_h / cos mu``).
-When a heading-rate bound is active, the commanded flight-path angle is kept within
-``+-MU_MAX_RAD`` (85 deg) so the M2 bound stays meaningful. Without rate bounds the
-command passes through unchanged, as in the paper's ideal vehicle.
+Zenith: the heading is singular at ``mu = +-pi/2`` (``varpi_dot = omega_h / cos mu``),
+and literal M2 makes a command "over the top" unreachable: the vehicle would hang
+near vertical spinning its heading. Within the band ``|mu| >= MU_MAX_RAD`` (85 deg, of
+the flown state or of the command) the limiter therefore uses the other rule §6
+allows: it bounds the angle between successive velocity directions by ``M1 Ts`` (a
+pitch manoeuvre), rotating along the great circle, so the vehicle can pass over the
+top; the heading may jump by up to pi there, which is what the singular coordinates
+mean. Outside the band eq (3) holds literally. Without rate bounds the command
+passes through unchanged, as in the paper's ideal vehicle.
 """
 
 from __future__ import annotations
@@ -118,22 +126,47 @@ def apply_limits(
     if math.hypot(c[0], c[1]) <= 1e-12 * v_c:
         varpi_c = prev.varpi_rad  # vertical command: hold the heading
 
-    zenith = False
-    if math.isfinite(limits.M2_rad_s) and abs(mu_c) > MU_MAX_RAD:
-        mu_c = math.copysign(MU_MAX_RAD, mu_c)
-        zenith = True
+    standstill = prev.v_m_s <= limits.v_min_m_s
+    if (limits.rate_limited and not standstill
+            and max(abs(mu_c), abs(prev.mu_rad)) >= MU_MAX_RAD):
+        return _zenith_band(prev, c / v_c, v, limits, Ts, speed_flag)
 
     d_mu = mu_c - prev.mu_rad
-    max_d_mu = limits.M1_rad_s * Ts
+    max_d_mu = math.inf if standstill else limits.M1_rad_s * Ts
     m1 = abs(d_mu) > max_d_mu
     mu = prev.mu_rad + (math.copysign(max_d_mu, d_mu) if m1 else d_mu)
 
     d_varpi = float(wrap_pi(varpi_c - prev.varpi_rad))
     if abs(d_varpi) > math.pi - BEHIND_BAND_RAD and prev.turn_sign != 0.0:
         d_varpi = math.copysign(abs(d_varpi), prev.turn_sign)
-    max_d_varpi = limits.M2_rad_s * Ts
+    max_d_varpi = math.inf if standstill else limits.M2_rad_s * Ts
     m2 = abs(d_varpi) > max_d_varpi
     step = math.copysign(max_d_varpi, d_varpi) if m2 else d_varpi
     varpi = float(wrap_pi(prev.varpi_rad + step))
     turn_sign = math.copysign(1.0, step) if step != 0.0 else prev.turn_sign
-    return FlightState(v, mu, varpi, turn_sign), LimitFlags(speed_flag, m1, m2, zenith)
+    return FlightState(v, mu, varpi, turn_sign), LimitFlags(speed_flag, m1, m2)
+
+
+def _zenith_band(prev: FlightState, u_cmd: np.ndarray, v: float, limits: RateLimits,
+                 Ts: float, speed_flag: bool) -> tuple[FlightState, LimitFlags]:
+    """Great-circle step of at most ``M1 Ts`` from the flown direction toward ``u_cmd``."""
+    u0 = direction(prev.mu_rad, prev.varpi_rad)
+    cos_a = float(np.clip(u0 @ u_cmd, -1.0, 1.0))
+    angle = math.acos(cos_a)
+    max_angle = limits.M1_rad_s * Ts
+    clipped = angle > max_angle
+    if not clipped:
+        u = u_cmd
+    else:
+        w = u_cmd - cos_a * u0
+        n = float(np.linalg.norm(w))
+        if n < 1e-12:  # command straight behind: pitch up through the vertical plane
+            w = direction(prev.mu_rad + math.pi / 2, prev.varpi_rad)
+            n = float(np.linalg.norm(w))
+        u = math.cos(max_angle) * u0 + math.sin(max_angle) * (w / n)
+    mu, varpi = (float(a) for a in angles(u))
+    varpi = float(wrap_pi(varpi))
+    if math.hypot(u[0], u[1]) <= 1e-12:
+        varpi = prev.varpi_rad
+    flags = LimitFlags(speed_flag, M1=clipped, M2=False, zenith=True)
+    return FlightState(v, mu, varpi, prev.turn_sign), flags

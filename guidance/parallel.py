@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from guidance.frames import M_IL, angles, direction, dot, los_angles, norm, unit
+from guidance.frames import M_IL, angles, cross, direction, dot, los_angles, norm, unit
 from guidance.law import Engagement, LawCommand
 
 K_L_DEFAULT = 0.5  # LOS-shaping gain, 1/s (§5)
@@ -129,9 +129,9 @@ def los_shaping(
         return np.zeros(3)
     t_raw = e_c - cos_phi * e
     if norm(t_raw) < 1e-12:  # e_c opposite e: any perpendicular direction will do
-        t_raw = np.cross(e, [0.0, 0.0, 1.0])
+        t_raw = cross(e, [0.0, 0.0, 1.0])
         if norm(t_raw) < 1e-12:
-            t_raw = np.cross(e, [1.0, 0.0, 0.0])
+            t_raw = cross(e, [1.0, 0.0, 0.0])
     t_hat = unit(t_raw)
     omega = min(k_L * phi, phi / Ts)
     u = -rho * omega * t_hat

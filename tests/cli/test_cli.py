@@ -61,7 +61,8 @@ def test_simulate_json_matches_schema_and_log_and_plot(tmp_path, simulate_valida
     assert "t/oracle" in proc.stderr  # the table went to stderr
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
     rows = list(csv.DictReader(log.open()))
-    for col in "t,vehicle,x,y,z,vx,vy,vz,target_x,target_y,target_z".split(","):
+    contract = ["t", "vehicle", "x", "y", "z", "vx", "vy", "vz", "target_x", "target_y", "target_z"]
+    for col in contract:
         assert col in rows[0]
     # the log lets anyone re-check the result: the last row is within one step of capture
     last = rows[-1]

@@ -1,3 +1,4 @@
+import itertools
 import math
 
 import numpy as np
@@ -20,12 +21,19 @@ def test_limits_never_exceeded(cmds, M1, M2, Ts, v_min, dv):
     lim = RateLimits(v_min, v_min + dv, M1, M2)
     state = FlightState(v_min + dv / 2, 0.1, 3.0)
     for c in cmds:
-        new, _ = apply_limits(state, np.array(c), lim, Ts)
+        new, flags = apply_limits(state, np.array(c), lim, Ts)
         assert lim.v_min_m_s < new.v_m_s < lim.v_max_m_s
-        assert abs(new.mu_rad - state.mu_rad) <= M1 * Ts * (1 + 1e-12)
-        assert abs(float(wrap_pi(new.varpi_rad - state.varpi_rad))) <= M2 * Ts * (1 + 1e-12) + 1e-15
+        if flags.zenith:  # within 5 deg of vertical: the direction turns by <= M1 Ts
+            cos_a = direction(state.mu_rad, state.varpi_rad) @ direction(new.mu_rad,
+                                                                         new.varpi_rad)
+            assert math.acos(min(1.0, cos_a)) <= M1 * Ts * (1 + 1e-9) + 1e-9
+            assert max(abs(state.mu_rad), abs(new.mu_rad),
+                       abs(math.atan2(c[2], math.hypot(c[0], c[1])))) >= MU_MAX_RAD - 1e-9
+        else:  # eq (3) literally
+            assert abs(new.mu_rad - state.mu_rad) <= M1 * Ts * (1 + 1e-12)
+            assert abs(float(wrap_pi(new.varpi_rad - state.varpi_rad))) <= (
+                M2 * Ts * (1 + 1e-12) + 1e-15)
         assert -math.pi < new.varpi_rad <= math.pi
-        assert abs(new.mu_rad) <= MU_MAX_RAD + 1e-12 or abs(state.mu_rad) > MU_MAX_RAD
         assert np.all(np.isfinite(new.velocity))
         state = new
 
@@ -62,14 +70,20 @@ def test_vertical_and_zero_commands_hold_angles():
     assert math.isclose(zero.v_m_s, 0.1, rel_tol=1e-6)
 
 
-def test_near_zenith_is_safe():
-    lim = RateLimits(0.1, 10.0, 10.0, 0.1)
-    state = FlightState(5.0, MU_MAX_RAD, 0.0)
-    for az in np.linspace(-3, 3, 50):
-        c = 5.0 * direction(math.pi / 2 - 1e-3, az)
-        new, flags = apply_limits(state, c, lim, 0.1)
-        assert flags.zenith and abs(new.mu_rad) <= MU_MAX_RAD + 1e-12
-        assert abs(float(wrap_pi(new.varpi_rad))) <= 0.01 + 1e-12
+def test_near_zenith_is_safe_and_can_go_over_the_top():
+    lim = RateLimits(0.1, 10.0, 0.3, 0.3)
+    state = FlightState(5.0, math.radians(86.0), 0.0)  # climbing almost vertically
+    target = direction(math.radians(60.0), math.pi)  # up and behind: over the top
+    mus, varpis = [], []
+    for _ in range(200):
+        state, _flags = apply_limits(state, 5.0 * target, lim, 0.1)
+        mus.append(state.mu_rad)
+        varpis.append(state.varpi_rad)
+        assert np.all(np.isfinite(state.velocity))
+    # it pitched through the vertical (the heading flipped once) and reached the command
+    assert max(mus) > math.radians(89.0)
+    assert np.allclose(state.velocity, 5.0 * target, atol=1e-6)
+    assert sum(abs(float(wrap_pi(b - a))) > 3.0 for a, b in itertools.pairwise(varpis)) == 1
 
 
 def test_unlimited_passes_command_through(rng):
@@ -86,3 +100,13 @@ def test_canonical_angles_preserve_velocity(rng):
         v2, mu2, varpi2 = canonical_angles(v, mu, varpi)
         assert v2 >= 0 and abs(mu2) <= math.pi / 2 + 1e-12
         assert np.allclose(v * direction(mu, varpi), v2 * direction(mu2, varpi2), atol=1e-9)
+
+
+def test_rate_bounds_start_once_the_vehicle_moves():
+    lim = RateLimits(0.5, 10.0, 0.1, 0.1)
+    hover = FlightState(0.01, 0.0, 0.0)
+    c = 8.0 * direction(0.4, 2.5)
+    new, flags = apply_limits(hover, c, lim, 0.1)
+    assert np.allclose(new.velocity, c) and not flags.M1 and not flags.M2
+    moving, flags = apply_limits(FlightState(5.0, 0.0, 0.0), c, lim, 0.1)
+    assert flags.M1 and flags.M2 and abs(moving.varpi_rad) <= 0.01 + 1e-12
