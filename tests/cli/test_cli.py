@@ -15,7 +15,9 @@ from referencing import Registry, Resource
 from companion.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
-SCHEMAS = ROOT.parent / "shared" / "spec" / "schemas"
+SHARED_SCHEMAS = ROOT.parent / "shared" / "spec" / "schemas"
+VENDORED_SCHEMAS = ROOT / "tests" / "contract"  # a copy, checked against shared/ below
+SCHEMAS = SHARED_SCHEMAS if SHARED_SCHEMAS.is_dir() else VENDORED_SCHEMAS
 MISSIONS = ROOT / "config" / "missions"
 PAPER = sorted((MISSIONS / "paper").glob("*.yaml"))
 PARNAV = Path(sys.executable).with_name("parnav")
@@ -40,6 +42,13 @@ def _validator(name: str) -> jsonschema.Draft202012Validator:
 @pytest.fixture(scope="module")
 def simulate_validator():
     return _validator("simulate.schema.json")
+
+
+def test_vendored_schemas_match_the_contract():
+    if not SHARED_SCHEMAS.is_dir():
+        pytest.skip("shared/spec is not beside this checkout")
+    for p in SHARED_SCHEMAS.glob("*.schema.json"):
+        assert (VENDORED_SCHEMAS / p.name).read_text() == p.read_text(), p.name
 
 
 def test_validate_ok_and_json():
