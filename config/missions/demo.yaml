@@ -10,17 +10,17 @@ capture_radius: 1.0
 vehicles:
   - name: chaser
     position: [0, 0, 30]
-    speed: 16
+    speed: 14
     limits:
       v_min: 0.5
-      v_max: 16
+      v_max: 14
       M1: 1.0
       M2: 1.2
     guidance:
       law: parallel
       N: 3
 target:
-  position: [260, 140, 50]
-  speed: 7
-  flight_path_angle: "0.12*sin(0.35*t)"
-  heading: "2.2 + 0.5*sin(0.3*t)"
+  position: [240, 220, 60]
+  speed: 8
+  flight_path_angle: "0.15*sin(0.3*t)"
+  heading: "-0.6 + 0.8*sin(0.25*t)"

@@ -76,7 +76,7 @@ def test_simulate_json_matches_schema_and_log_and_plot(tmp_path, simulate_valida
     # the log lets anyone re-check the result: the last row is within one step of capture
     last = rows[-1]
     d = sum((float(last[f"target_{a}"]) - float(last[a])) ** 2 for a in "xyz") ** 0.5
-    assert d < 16 * 0.05 + 7 * 0.05 + 1.0 + 1e-6
+    assert d < (14 + 8) * 0.05 + 1.0 + 1e-6  # (v_V + v_G) Ts + R
     assert abs(float(last["t"]) - v["time_s"]) <= 0.05
 
 
