@@ -126,7 +126,7 @@ def apply_limits(
     if math.hypot(c[0], c[1]) <= 1e-12 * v_c:
         varpi_c = prev.varpi_rad  # vertical command: hold the heading
 
-    standstill = prev.v_m_s <= limits.v_min_m_s
+    standstill = prev.v_m_s <= lo + eps  # at (or clipped up to) v_min
     if (limits.rate_limited and not standstill
             and max(abs(mu_c), abs(prev.mu_rad)) >= MU_MAX_RAD):
         return _zenith_band(prev, c / v_c, v, limits, Ts, speed_flag)

@@ -7,6 +7,11 @@ step, with ``|dv/dt| <= max_accel``. ``tau = 0`` and no acceleration bound is th
 paper's ideal vehicle, which flies the limited setpoint at once. With a lag, the
 position advances with the mean of the old and new velocity (trapezoid).
 
+``VehicleState.flight`` is the rate-limited command the airframe is flying (the
+reference of eq 3's rate bounds); ``v_m_s`` is the actual velocity, which lags it.
+Limiting against the lagged velocity instead would compound the two and turn the
+vehicle at a small fraction of M2.
+
 The model knows nothing about guidance; it only enforces what the airframe can do,
 so a MAVLink client that sends arbitrary setpoints to the harness is held to the same
 envelope as the companion's own step.
@@ -15,7 +20,7 @@ envelope as the companion's own step.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -35,7 +40,7 @@ class VehicleDynamics:
 
 @dataclass(frozen=True)
 class VehicleState:
-    """Position and velocity in ENU plus the polar flight state of eq (1)."""
+    """Position and actual velocity in ENU, and the limited command being flown."""
 
     p_m: np.ndarray
     v_m_s: np.ndarray
@@ -66,5 +71,4 @@ def advance(state: VehicleState, v_setpoint: np.ndarray, dt: float,
         if n > cap:
             v1 = v0 + dv * (cap / n)
     p1 = state.p_m + 0.5 * dt * (v0 + v1)
-    flown = FlightState.from_velocity(v1, flight.mu_rad, flight.varpi_rad)
-    return VehicleState(p1, v1, replace(flown, turn_sign=flight.turn_sign))
+    return VehicleState(p1, v1, flight)

@@ -23,7 +23,10 @@ def test_limits_never_exceeded(cmds, M1, M2, Ts, v_min, dv):
     for c in cmds:
         new, flags = apply_limits(state, np.array(c), lim, Ts)
         assert lim.v_min_m_s < new.v_m_s < lim.v_max_m_s
-        if flags.zenith:  # within 5 deg of vertical: the direction turns by <= M1 Ts
+        at_rest = state.v_m_s <= lim.v_min_m_s + 1e-6 * max(lim.v_max_m_s, 1.0)
+        if at_rest:  # rule 6: from standstill the angles are free
+            pass
+        elif flags.zenith:  # within 5 deg of vertical: the direction turns by <= M1 Ts
             cos_a = direction(state.mu_rad, state.varpi_rad) @ direction(new.mu_rad,
                                                                          new.varpi_rad)
             assert math.acos(min(1.0, cos_a)) <= M1 * Ts * (1 + 1e-9) + 1e-9
