@@ -1,0 +1,189 @@
+"""Sans-I/O decoding of target telemetry, on its own session and socket.
+
+Follows mavlink-notes.md "Target telemetry":
+
+* FOLLOW_TARGET (#144) from ``target_system_id``: rejected when ``est_capabilities``
+  bit 0 (position) is clear; ``lat``/``lon`` (degE7) and ``alt`` (m AMSL) go to the
+  local frame with :class:`guidance.geodesy.GeodeticOrigin` at ``link.origin`` and then
+  to ENU with :func:`guidance.frames.ned_to_enu` (the only place frames meet);
+  ``vel``/``acc`` (NED) are used when their bits (1, 2) are set; ``position_cov`` is
+  kept as per-axis variances when all three are finite and > 0 (NaN there means
+  "unknown", as usual in MAVLink, and does not reject the message).
+* GLOBAL_POSITION_INT from that system id is the common alternative: ``vx, vy, vz``
+  in cm/s NED, ``alt`` in mm AMSL, stamped with ``time_boot_ms``.
+
+Messages from any other system id are ignored and counted as ``gated``; NaN, inf or
+impossible values count as ``invalid_values``; broken packets as ``malformed``. None of
+these raise. The session also sends our heartbeat at 1 Hz, so that a target source
+listening with ``udpin`` learns where we are.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from companion.events import Event, MessageRejected, TargetMeasured, TargetMeasurement
+from companion.protocol import (
+    COMPANION_COMPONENT_ID,
+    DEFAULT_SYSTEM_ID,
+    HEARTBEAT_PERIOD_S,
+    MAX_POSITION_M,
+    MAX_SPEED_M_S,
+    Addr,
+    EventQueue,
+    MavlinkCodec,
+)
+from guidance.frames import ned_to_enu
+from guidance.geodesy import GeodeticOrigin
+
+__all__ = ["CAP_ACCELERATION", "CAP_POSITION", "CAP_VELOCITY", "TargetMeasurement",
+           "TargetSession"]
+
+CAP_POSITION = 1 << 0  # FOLLOW_TARGET est_capabilities bits (mavlink-notes)
+CAP_VELOCITY = 1 << 1
+CAP_ACCELERATION = 1 << 2
+MAX_ACCEL_M_S2 = 200.0
+
+_NED_TO_ENU_AXES = [1, 0, 2]  # a per-axis variance only changes its order
+
+
+class _Invalid(Exception):
+    """Internal: the message carries values we cannot use."""
+
+
+class TargetSession:
+    """Decode the target source's datagrams into :class:`TargetMeasurement` records.
+
+    Same verbs as :class:`companion.protocol.MavlinkSession`:
+    ``receive_datagram(data, addr, now_s)``, ``datagrams_to_send(now_s)``,
+    ``get_timer()``, ``handle_timer(now_s)``, ``next_event()``.
+    """
+
+    def __init__(self, *, origin: GeodeticOrigin | Sequence[float], target_system_id: int,
+                 now_s: float = 0.0, system_id: int = DEFAULT_SYSTEM_ID,
+                 component_id: int = COMPANION_COMPONENT_ID) -> None:
+        if not 1 <= target_system_id <= 255:
+            raise ValueError(f"target_system_id must be 1..255, got {target_system_id}")
+        self.origin = origin if isinstance(origin, GeodeticOrigin) else GeodeticOrigin(
+            *(float(x) for x in origin))
+        self.target_system_id = target_system_id
+        self._codec = MavlinkCodec(system_id, component_id)
+        self._events = EventQueue()
+        self._out: list[tuple[bytes, Addr | None]] = []
+        self._next_heartbeat_s = float(now_s)
+        self.target_addr: Addr | None = None
+        self.latest: TargetMeasurement | None = None
+        self.measurements = 0
+
+    # ------------------------------------------------------------------ verbs
+
+    def receive_datagram(self, data: bytes, addr: Addr | None, now_s: float) -> None:
+        messages, bad = self._codec.decode(data)
+        if bad is not None:
+            self._reject("malformed", bad)
+        for m in messages:
+            self._dispatch(m, addr, now_s)
+
+    def datagrams_to_send(self, now_s: float) -> list[tuple[bytes, Addr | None]]:
+        self.handle_timer(now_s)
+        out, self._out = self._out, []
+        return out
+
+    def get_timer(self) -> float:
+        return self._next_heartbeat_s
+
+    def handle_timer(self, now_s: float) -> None:
+        if now_s >= self._next_heartbeat_s:
+            msg = mavlink2.MAVLink_heartbeat_message(
+                mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink2.MAV_STATE_ACTIVE, 3)
+            self._out.append((self._codec.pack(msg), self.target_addr))
+            self._next_heartbeat_s = max(self._next_heartbeat_s + HEARTBEAT_PERIOD_S,
+                                         now_s + 0.5 * HEARTBEAT_PERIOD_S)
+
+    def next_event(self) -> Event | None:
+        return self._events.get()
+
+    def counters(self) -> dict[str, object]:
+        return self._codec.counters.as_dict()
+
+    # ------------------------------------------------------------------ decoding
+
+    def _reject(self, reason: str, detail: str, m: mavlink2.MAVLink_message | None = None,
+                ) -> None:
+        self._codec.counters.rejected[reason] += 1
+        if m is None:
+            self._events.put(MessageRejected(reason, detail))
+        else:
+            self._events.put(MessageRejected(reason, detail, m.get_type(), m.get_srcSystem(),
+                                             m.get_srcComponent()))
+
+    def _dispatch(self, m: mavlink2.MAVLink_message, addr: Addr | None, now_s: float) -> None:
+        if m.get_srcSystem() != self.target_system_id:
+            self._reject("gated", f"not from target system {self.target_system_id}", m)
+            return
+        if addr is not None:
+            self.target_addr = addr
+        kind = m.get_type()
+        try:
+            if kind == "FOLLOW_TARGET":
+                meas = self._from_follow_target(m, now_s)
+            elif kind == "GLOBAL_POSITION_INT":
+                meas = self._from_global_position_int(m, now_s)
+            else:
+                self._codec.counters.received += 1  # e.g. its heartbeat
+                return
+        except _Invalid as exc:
+            self._reject("invalid_values", str(exc), m)
+            return
+        self._codec.counters.received += 1
+        self.latest = meas
+        self.measurements += 1
+        self._events.put(TargetMeasured(meas))
+
+    def _local_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
+        if not (_all_finite(lat_deg, lon_deg, alt_m) and abs(lat_deg) <= 90.0
+                and abs(lon_deg) <= 180.0 and abs(alt_m) < MAX_POSITION_M):
+            raise _Invalid(f"impossible position {lat_deg}, {lon_deg}, {alt_m}")
+        p_enu = ned_to_enu(self.origin.geodetic_to_ned(lat_deg, lon_deg, alt_m))
+        if not (np.all(np.isfinite(p_enu)) and np.linalg.norm(p_enu) <= MAX_POSITION_M):
+            raise _Invalid("position too far from the mission origin")
+        return p_enu
+
+    def _from_follow_target(self, m: mavlink2.MAVLink_message, now_s: float,
+                            ) -> TargetMeasurement:
+        caps = int(m.est_capabilities)
+        if not caps & CAP_POSITION:
+            raise _Invalid("FOLLOW_TARGET without position (est_capabilities bit 0 clear)")
+        p_enu = self._local_enu(m.lat * 1e-7, m.lon * 1e-7, float(m.alt))
+        v_enu = _vector_enu(m.vel, MAX_SPEED_M_S, "vel") if caps & CAP_VELOCITY else None
+        a_enu = _vector_enu(m.acc, MAX_ACCEL_M_S2, "acc") if caps & CAP_ACCELERATION else None
+        cov = np.asarray(m.position_cov, dtype=float)
+        var = cov[_NED_TO_ENU_AXES] if np.all(np.isfinite(cov)) and np.all(cov > 0) else None
+        return TargetMeasurement(now_s, int(m.timestamp), p_enu, v_enu, a_enu, var,
+                                 "FOLLOW_TARGET")
+
+    def _from_global_position_int(self, m: mavlink2.MAVLink_message, now_s: float,
+                                  ) -> TargetMeasurement:
+        p_enu = self._local_enu(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
+        v_enu = _vector_enu(np.array([m.vx, m.vy, m.vz], dtype=float) * 0.01, MAX_SPEED_M_S,
+                            "velocity")
+        return TargetMeasurement(now_s, int(m.time_boot_ms), p_enu, v_enu, None, None,
+                                 "GLOBAL_POSITION_INT")
+
+
+def _all_finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def _vector_enu(v_ned: Sequence[float], bound: float, what: str) -> np.ndarray:
+    v = np.asarray(v_ned, dtype=float)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise _Invalid(f"non-finite {what}")
+    if np.linalg.norm(v) > bound:
+        raise _Invalid(f"impossible {what} {v.tolist()}")
+    return ned_to_enu(v)
