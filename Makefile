@@ -12,16 +12,17 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# the main job: SITL harness + companion over loopback UDP, demo mission, plot and logs in out/
 demo: $(STAMP)
-	mkdir -p out
-	$(VENV)/bin/parnav compare config/missions/demo.yaml --plot out/demo.png
-	@echo "plot written to out/demo.png"
+	$(VENV)/bin/parnav demo --out out
 
+# end-to-end tests mostly wait on real time, so four workers share the two cores
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 4
 
 bench: $(STAMP)
 	$(PY) benchmarks/guidance_suite.py
+	$(PY) benchmarks/companion_loop.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

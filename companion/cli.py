@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -66,7 +67,90 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated laws (default: all four)")
     c.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     c.add_argument("--plot", type=Path, metavar="PNG", help="write a 3-D figure of all laws")
+
+    t = sub.add_parser("sitl", help="run the SITL harness: a simulated MAVLink vehicle "
+                       "and target on loopback UDP")
+    t.add_argument("mission", type=Path)
+    t.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    t.add_argument("--vehicle-url", type=_url, default="udpout://127.0.0.1:14540",
+                   metavar="URL", help="udpout://HOST:PORT (default) or udpin://HOST:PORT")
+    t.add_argument("--target-url", type=_url, default="udpout://127.0.0.1:14560",
+                   metavar="URL", help="where the target telemetry goes")
+    t.add_argument("--start", choices=("air", "ground"), default="air",
+                   help="air: hovering, armed, in hold; ground: landed and disarmed")
+    t.add_argument("--target-start", choices=("offboard", "now"), default="offboard",
+                   help="offboard: the target waits until the vehicle enters OFFBOARD/GUIDED")
+    t.add_argument("--loss", type=_probability, default=0.0, metavar="P",
+                   help="drop probability per packet")
+    t.add_argument("--latency-ms", type=_non_negative, default=0.0, metavar="MS")
+    t.add_argument("--jitter-ms", type=_non_negative, default=0.0, metavar="MS")
+    t.add_argument("--duplicate", type=_probability, default=0.0, metavar="P")
+    t.add_argument("--corrupt", type=_probability, default=0.0, metavar="P",
+                   help="probability per packet of flipped bytes")
+    t.add_argument("--target-dropout", type=_interval, action="append", default=[],
+                   metavar="START:END", help="no target data in [START, END] s of the "
+                   "engagement (repeatable)")
+    t.add_argument("--seed", type=_non_negative_int, default=0, metavar="N",
+                   help="seed of the link faults")
+
+    from companion.run_commands import add_run_parsers
+
+    add_run_parsers(sub)
     return p
+
+
+def _url(text: str) -> str:
+    from sitl_harness.udp import EndpointError, parse_url
+
+    try:
+        parse_url(text)
+    except EndpointError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _number(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return x
+
+
+def _probability(text: str) -> float:
+    x = _number(text)
+    if not 0.0 <= x <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a probability in [0, 1]")
+    return x
+
+
+def _non_negative(text: str) -> float:
+    x = _number(text)
+    if x < 0.0:
+        raise argparse.ArgumentTypeError(f"{text!r} is negative")
+    return x
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is negative")
+    return n
+
+
+def _interval(text: str) -> tuple[float, float]:
+    parts = text.split(":")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected START:END in seconds")
+    start, end = _non_negative(parts[0]), _non_negative(parts[1])
+    if start > end:
+        raise argparse.ArgumentTypeError(f"{text!r}: START is after END")
+    return start, end
 
 
 def _load(path: Path) -> Mission:
@@ -147,7 +231,41 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"validate": cmd_validate, "simulate": cmd_simulate, "compare": cmd_compare}
+def cmd_sitl(args: argparse.Namespace) -> int:
+    from companion.offline import initial_state, target_trajectory
+    from sitl_harness.faults import FaultConfig
+    from sitl_harness.server import SitlOptions, sitl_command
+
+    mission = _load(args.mission)
+    trajectory = target_trajectory(mission)
+    try:
+        p_G0 = trajectory.p_at(0)
+    except ValueError as exc:
+        raise BadInput([f"{mission.source or mission.name}: target: {exc}"]) from None
+    state = initial_state(mission.vehicles[0], p_G0)
+    faults = FaultConfig(loss=args.loss, latency_ms=args.latency_ms, jitter_ms=args.jitter_ms,
+                         duplicate=args.duplicate, corrupt=args.corrupt,
+                         target_dropouts=tuple(args.target_dropout), seed=args.seed)
+    options = SitlOptions(autopilot=args.autopilot, vehicle_url=args.vehicle_url,
+                          target_url=args.target_url, start=args.start,
+                          target_start=args.target_start, faults=faults)
+    return sitl_command(mission, trajectory, state, options)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from companion.run_commands import cmd_run as run
+
+    return run(args, _load(args.mission))
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from companion.run_commands import cmd_demo as demo
+
+    return demo(args, _load(args.mission))
+
+
+COMMANDS = {"validate": cmd_validate, "simulate": cmd_simulate, "compare": cmd_compare,
+            "sitl": cmd_sitl, "run": cmd_run, "demo": cmd_demo}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

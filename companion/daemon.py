@@ -1,0 +1,304 @@
+"""The asyncio companion daemon (``parnav run``): the thin shell around the step.
+
+It connects a :class:`~companion.vehicle_link.VehicleLink` (pymavlink or MAVSDK
+backend) and the target source, optionally arms and takes off, then runs one loop:
+on each new vehicle telemetry sample (or, if telemetry is late, on a deadline) it asks
+the :class:`~companion.supervisor.Supervisor` what to do, runs the navigation step
+through the vehicle's :class:`~companion.navigator.Navigator` when guidance is due, and
+sends the velocity setpoint in LOCAL_NED. Every decision and failsafe lives in the
+supervisor, every number in the step; this module only moves data and time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.mission_model import Mission
+from companion.nav_step import nav_params
+from companion.navigator import Navigator
+from companion.run_log import JsonlLog
+from companion.supervisor import HOLD, OFFBOARD, Inputs, Supervisor
+from companion.vehicle_link import LinkTimeout
+from estimation.target_estimate import predict
+from guidance.frames import enu_to_ned, ned_to_enu
+from guidance.intercept import step_approach
+from guidance.oracle import oracle_time_piecewise
+
+
+@dataclass
+class RunConfig:
+    mission: Mission
+    vehicle_url: str
+    target_url: str
+    backend: str = "pymavlink"
+    rate_hz: float = 50.0
+    log_dir: Path | None = None
+    takeoff_alt_m: float | None = None
+    connect_timeout_s: float = 30.0
+    vehicle_index: int = 0
+
+
+@dataclass
+class RunReport:
+    """What ``parnav run --json`` prints: the simulate-style object plus ``link``."""
+
+    mission: Mission
+    law: str
+    vehicle_name: str
+    outcome: str = "not_started"
+    intercepted: bool = False
+    time_s: float | None = None
+    miss_distance_m: float = math.inf
+    oracle_time_s: float | None = None
+    path_length_m: float = 0.0
+    setpoints_sent: int = 0
+    guidance_steps: int = 0
+    engaged_s: float = 0.0
+    latencies_ms: list[float] = field(default_factory=list)
+    guidance_send_times_s: list[float] = field(default_factory=list)  # loop clock
+    failsafes: list[str] = field(default_factory=list)
+    counters: dict[str, Any] = field(default_factory=dict)
+    positions_enu: list[np.ndarray] = field(default_factory=list)
+    target_positions_enu: list[np.ndarray] = field(default_factory=list)
+    intercept_point_enu: np.ndarray | None = None
+    log_path: Path | None = None
+
+    def summary(self) -> dict:
+        lat = np.array(self.latencies_ms) if self.latencies_ms else None
+        rejected = {k: 0 for k in ("malformed", "unsigned", "bad_signature", "replayed",
+                                   "invalid_values", "gated")}
+        rejected.update({k: int(v) for k, v in self.counters.get("rejected", {}).items()})
+        miss = self.miss_distance_m if math.isfinite(self.miss_distance_m) else 0.0
+        return {
+            "mission": self.mission.name,
+            "law": self.law,
+            "sample_time_s": self.mission.sample_time_s,
+            "outcome": self.outcome,
+            "vehicles": [{
+                "name": self.vehicle_name,
+                "law": self.law,
+                "intercepted": self.intercepted,
+                "time_s": self.time_s,
+                "miss_distance_m": round(miss, 6),
+                "oracle_time_s": None if self.oracle_time_s is None
+                else round(self.oracle_time_s, 6),
+                "path_length_m": round(self.path_length_m, 6),
+                "collisions": 0,
+                "min_clearance_m": None,
+            }],
+            "link": {
+                "setpoints_sent": self.setpoints_sent,
+                "rate_hz": round(self.guidance_steps / self.engaged_s, 3)
+                if self.engaged_s > 0 else 0.0,
+                "latency_ms": {
+                    "p50": None if lat is None else round(float(np.percentile(lat, 50)), 4),
+                    "p99": None if lat is None else round(float(np.percentile(lat, 99)), 4),
+                    "max": None if lat is None else round(float(lat.max()), 4),
+                },
+                "failsafes": list(self.failsafes),
+                "received": int(self.counters.get("received", 0)),
+                "rejected": rejected,
+            },
+        }
+
+
+FAILSAFE_OUTCOMES = ("vehicle_link_lost", "pilot_override", "offboard_refused")
+
+
+def _open_links(cfg: RunConfig, tlog: Path | None):
+    """The vehicle link of the configured backend and the (pymavlink) target source."""
+    from companion.vehicle_link import create_target_source, create_vehicle_link
+
+    link = cfg.mission.link
+    if cfg.backend == "pymavlink":
+        from companion.link_pymavlink import PymavlinkVehicleLink
+
+        # ask for LOCAL_POSITION_NED at the setpoint rate: one fresh sample per step
+        vehicle = PymavlinkVehicleLink(cfg.vehicle_url, tlog_path=tlog,
+                                       telemetry_rate_hz=cfg.rate_hz)
+    else:
+        vehicle = create_vehicle_link(link, backend=cfg.backend, url=cfg.vehicle_url)
+    target = create_target_source(link, url=cfg.target_url)
+    return vehicle, target
+
+
+async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> RunReport:
+    """Fly the engagement; return the report. ``stop`` set = SIGINT / SIGTERM."""
+    loop = asyncio.get_running_loop()
+    stop = stop or asyncio.Event()
+    mission = cfg.mission
+    spec = mission.vehicles[cfg.vehicle_index]
+    period = 1.0 / cfg.rate_hz
+    nav = Navigator(nav_params(spec, period))
+    report = RunReport(mission, nav.params.law.name, spec.name)
+    log = None
+    tlog = None
+    if cfg.log_dir is not None:
+        cfg.log_dir.mkdir(parents=True, exist_ok=True)
+        report.log_path = cfg.log_dir / "flight.jsonl"
+        log = JsonlLog(report.log_path)
+        tlog = cfg.log_dir / "flight.tlog"
+    vehicle, target = _open_links(cfg, tlog)
+
+    def event(text: str, severity: int = 6) -> None:
+        if log:
+            log.write({"event": text, "t_wall_s": loop.time()}, loop.time(), flush=True)
+        with contextlib.suppress(Exception):
+            vehicle.statustext(f"parnav: {text}"[:50], severity)
+
+    try:
+        await target.open()
+        await vehicle.connect(cfg.connect_timeout_s)
+        event(f"vehicle connected ({vehicle.status.autopilot})")
+        if cfg.takeoff_alt_m is not None and vehicle.status.landed:
+            event(f"arming and taking off to {cfg.takeoff_alt_m:.1f} m")
+            await vehicle.arm(15.0)
+            await vehicle.takeoff(cfg.takeoff_alt_m, 60.0)
+        await _engage(cfg, vehicle, target, nav, report, log, event, stop, period)
+    finally:
+        report.counters = _merge_counters(vehicle.counters(), target.counters())
+        with contextlib.suppress(Exception):
+            await vehicle.close()
+        with contextlib.suppress(Exception):
+            await target.close()
+        if log:
+            log.write({"summary": report.summary()}, loop.time(), flush=True)
+            log.close()
+    return report
+
+
+def _merge_counters(a: dict, b: dict) -> dict:
+    out = {"received": int(a.get("received", 0)) + int(b.get("received", 0)), "rejected": {}}
+    for src in (a.get("rejected", {}), b.get("rejected", {})):
+        for k, v in src.items():
+            out["rejected"][k] = out["rejected"].get(k, 0) + int(v)
+    return out
+
+
+async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -> None:
+    loop = asyncio.get_running_loop()
+    mission = cfg.mission
+    R = mission.capture_radius_m
+    sup = Supervisor(target_timeout_s=mission.link.target_timeout_s,
+                     max_time_s=mission.max_time_s)
+    mode_task: asyncio.Task | None = None
+    last_send = -math.inf
+    last_meas_arrival = None
+    prev_rel = None
+    prev_t = None
+    prev_p = None
+    k = 0
+    engaged_wall = None
+    traj = None
+
+    async def request_mode(mode: str) -> None:
+        try:
+            if mode == OFFBOARD:
+                await vehicle.start_offboard(3.0)
+            elif mode == HOLD:
+                await vehicle.hold(3.0)
+        except Exception as exc:  # a refusal is normal (PX4 without a stream); retried
+            event(f"mode {mode} not accepted: {exc}", 4)
+
+    while True:
+        deadline = last_send + 1.5 * period
+        timeout = max(0.0, deadline - loop.time())
+        with contextlib.suppress(TimeoutError, LinkTimeout):
+            await asyncio.wait_for(vehicle.wait_telemetry(timeout), timeout + 0.05)
+        now = loop.time()
+        if now - last_send < 0.5 * period:  # a sample much too early (duplicate, burst)
+            continue
+        tel = vehicle.latest_telemetry()
+        meas = target.latest_target()
+        status = vehicle.status
+        action = sup.tick(Inputs(
+            now_s=now, connected=status.connected, mode=status.mode or "unknown",
+            vehicle_age_s=math.inf if tel is None else now - tel.arrival_s,
+            target_age_s=math.inf if meas is None else now - meas.arrival_s,
+            intercepted=report.intercepted, stop_requested=stop.is_set(),
+        ))
+        if action.event:
+            event(action.event, 6 if not action.finished else 5)
+            if action.event.split(":")[0] in FAILSAFE_OUTCOMES or "target_lost" in action.event:
+                report.failsafes.append(action.event)
+        if sup.phase == "engage" and engaged_wall is None and sup.engaged_at_s is not None:
+            engaged_wall = sup.engaged_at_s
+            p0 = ned_to_enu(tel.p_ned_m)
+            traj = _oracle(report, mission, p0, nav.params.limits.v_max_m_s)
+        if action.send == "zero":
+            vehicle.send_velocity_ned(np.zeros(3))
+            report.setpoints_sent += 1
+            last_send = now
+            nav.resync()  # the limiter restarts from measured velocity on (re)engage
+        elif action.send == "guidance" and tel is not None and meas is not None:
+            t_eng = sup.engagement_time(now)
+            if meas.arrival_s != last_meas_arrival:
+                last_meas_arrival = meas.arrival_s
+                v_meas = meas.v_enu_m_s if meas.v_enu_m_s is not None else np.zeros(3)
+                nav.measure(sup.engagement_time(meas.arrival_s), meas.p_enu_m, v_meas)
+            est = predict(nav.last_estimate, t_eng)
+            p_V = ned_to_enu(tel.p_ned_m) + (now - tel.arrival_s) * ned_to_enu(tel.v_ned_m_s)
+            flight = nav.commanded_flight or nav.flight_from_velocity(ned_to_enu(tel.v_ned_m_s))
+            step = nav.step(k, t_eng, p_V, flight, est)
+            k += 1
+            sent_at = vehicle.send_velocity_ned(enu_to_ned(step.v_setpoint))
+            sent_at = loop.time() if sent_at is None else sent_at
+            report.setpoints_sent += 1
+            report.guidance_steps += 1
+            report.latencies_ms.append(1e3 * (sent_at - tel.arrival_s))
+            report.guidance_send_times_s.append(sent_at)
+            last_send = now
+            rel = est.p_m - p_V
+            if prev_rel is not None and t_eng > prev_t:
+                ap = step_approach(prev_rel, rel, t_eng - prev_t, R)
+                report.miss_distance_m = min(report.miss_distance_m, ap.closest_m)
+                if ap.capture_s is not None and not report.intercepted:
+                    report.intercepted = True
+                    report.time_s = round(prev_t + ap.capture_s, 4)
+                    report.intercept_point_enu = p_V.copy()
+            else:
+                report.miss_distance_m = min(report.miss_distance_m, float(np.linalg.norm(rel)))
+            if prev_p is not None:
+                report.path_length_m += float(np.linalg.norm(p_V - prev_p))
+            prev_rel, prev_t, prev_p = rel, t_eng, p_V
+            report.positions_enu.append(p_V)
+            report.target_positions_enu.append(est.p_m)
+            if log:
+                log.write({
+                    "t": t_eng, "k": step.k, "mode": status.mode, "phase": sup.phase,
+                    "p_V": p_V, "v_V": ned_to_enu(tel.v_ned_m_s),
+                    "target_meas": meas.p_enu_m, "target_est": est.p_m, "target_v": est.v_m_s,
+                    "rho": step.rho, "xi_L": step.xi_L, "vartheta_L": step.vartheta_L,
+                    "v_cmd": step.v_cmd, "v_setpoint": step.v_setpoint,
+                    "limited": [step.limited.speed, step.limited.M1, step.limited.M2],
+                    "law_mode": step.law_mode, "latency_ms": report.latencies_ms[-1],
+                }, now)
+        if action.request_mode and (mode_task is None or mode_task.done()):
+            mode_task = asyncio.create_task(request_mode(action.request_mode))
+        if action.finished:
+            report.outcome = sup.outcome or "finished"
+            if mode_task is not None:
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(mode_task, 5.0)
+            break
+    if engaged_wall is not None:
+        report.engaged_s = loop.time() - engaged_wall
+    del traj
+
+
+def _oracle(report: RunReport, mission: Mission, p0_enu: np.ndarray, v_max: float):
+    from companion.offline import target_trajectory
+
+    traj = target_trajectory(mission)
+    K = math.ceil(mission.max_time_s / mission.sample_time_s)
+    p_G = traj.positions(K + 1)
+    report.oracle_time_s = oracle_time_piecewise(
+        p_G, mission.sample_time_s, p0_enu, v_max, mission.capture_radius_m, mission.max_time_s)
+    return traj

@@ -1,0 +1,388 @@
+"""The asyncio shell of the SITL harness (``parnav sitl``, ``shared/spec/cli.md``).
+
+It owns the two UDP sockets (vehicle and target, :mod:`sitl_harness.udp`), parses
+incoming datagrams with pymavlink's ``MAVLink.parse_buffer`` (``robust_parsing``, one
+parser per link, reset after a datagram that ends inside a frame so one truncated
+packet cannot swallow the next), feeds the sans-I/O cores
+(:class:`~sitl_harness.autopilot.SimulatedAutopilot`,
+:class:`~sitl_harness.target_publisher.TargetPublisher`), packs their output with its
+own ``MAVLink`` instance per system (MAVLink 2) and passes every datagram, both ways,
+through a :class:`~sitl_harness.faults.FaultInjector`. Delayed datagrams wait in a heap
+and go out from the tick. The cores run on a fixed tick (200 Hz by default) with
+bounded work per tick; their clock is ``loop.time()`` (monotonic) times ``time_scale``.
+
+The mission is taken as an argument and read duck-typed
+(``companion.mission_model.Mission``): this package must not import ``companion``
+(``tests/test_architecture.py``); the CLI builds the mission, target trajectory and
+initial vehicle state and passes them in.
+
+Programmatic use::
+
+    harness = SitlHarness(mission, trajectory, initial_state, SitlOptions(...))
+    await harness.open()            # sockets bound: harness.vehicle_address ...
+    await harness.run(stop_event)   # until stop_event is set or the task is cancelled
+    harness.close(); harness.summary()
+
+or ``await run_sitl(mission, trajectory, initial_state, ..., ready=cb, stop=event)``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import heapq
+import json
+import math
+import signal
+import sys
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from guidance.geodesy import GeodeticOrigin
+from sitl_harness.autopilot import AutopilotConfig, SimulatedAutopilot
+from sitl_harness.faults import FaultConfig, FaultInjector
+from sitl_harness.models.measurement import MeasurementModel
+from sitl_harness.models.target import TargetTrajectory
+from sitl_harness.models.vehicle import VehicleState
+from sitl_harness.target_publisher import TargetPublisher, TargetPublisherConfig
+from sitl_harness.udp import Address, Endpoint, EndpointError, UdpLink, parse_url
+
+DEFAULT_TIME_CONSTANT_S = 0.3
+DEFAULT_MAX_ACCEL_M_S2 = 8.0
+MAX_PENDING = 20_000  # delayed datagrams in flight (latency faults)
+
+Ready = asyncio.Event | Callable[["SitlHarness"], None] | None
+
+
+@dataclass(frozen=True)
+class SitlOptions:
+    """Harness settings; ``None`` dynamics take the mission's value when the file states
+    it (``vehicles[0].dynamics``) and otherwise the harness default (0.3 s, 8 m/s^2)."""
+
+    autopilot: str = "px4"  # "px4" | "ardupilot"
+    vehicle_url: str = "udpout://127.0.0.1:14540"
+    target_url: str = "udpout://127.0.0.1:14560"
+    start: str = "air"  # "air" | "ground"
+    target_start: str = "offboard"  # "offboard" | "now"
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    time_constant_s: float | None = None
+    max_accel_m_s2: float | None = None  # math.inf: unlimited
+    system_id: int = 1
+    target_system_id: int | None = None  # None: mission link.target_system_id
+    target_message: str = "follow_target"  # | "global_position_int"
+    tick_hz: float = 200.0
+    time_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.autopilot not in ("px4", "ardupilot"):
+            raise ValueError(f"autopilot must be px4 or ardupilot, got {self.autopilot!r}")
+        if self.start not in ("air", "ground"):
+            raise ValueError(f"start must be air or ground, got {self.start!r}")
+        if self.target_start not in ("offboard", "now"):
+            raise ValueError(f"target_start must be offboard or now, got {self.target_start!r}")
+        if not (self.tick_hz > 0 and self.time_scale > 0):
+            raise ValueError("tick_hz and time_scale must be > 0")
+        parse_url(self.vehicle_url)
+        parse_url(self.target_url)
+
+
+def _dynamics(mission: Any, opts: SitlOptions) -> tuple[float, float | None]:
+    v = mission.vehicles[0]
+    given = getattr(mission, "given_keys", frozenset())
+    tau = opts.time_constant_s
+    if tau is None:
+        tau = (v.dynamics.time_constant_s if "vehicles[0].dynamics.time_constant" in given
+               else DEFAULT_TIME_CONSTANT_S)
+    acc = opts.max_accel_m_s2
+    if acc is None:
+        acc = (v.dynamics.max_accel_m_s2 if "vehicles[0].dynamics.max_accel" in given
+               else DEFAULT_MAX_ACCEL_M_S2)
+    if acc is not None and math.isinf(acc):
+        acc = None
+    return float(tau), acc
+
+
+class _Wire:
+    """One link: socket, parser, packer and the faults of each direction."""
+
+    def __init__(self, name: str, endpoint: Endpoint, system_id: int, component_id: int,
+                 faults: FaultConfig, stream_base: int) -> None:
+        self.name = name
+        self.endpoint = endpoint
+        self.udp: UdpLink | None = None
+        self.packer = mavlink.MAVLink(None, system_id, component_id)
+        self.parser = self._new_parser()
+        self.fault_out = FaultInjector(faults, stream=stream_base)
+        self.fault_in = FaultInjector(faults, stream=stream_base + 1)
+        self.datagrams_in = 0
+        self.truncated = 0
+        self.parse_errors = 0
+
+    @staticmethod
+    def _new_parser() -> mavlink.MAVLink:
+        p = mavlink.MAVLink(None, 0, 0)
+        p.robust_parsing = True
+        return p
+
+    def parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        self.datagrams_in += 1
+        try:
+            msgs = self.parser.parse_buffer(data) or []
+        except Exception:  # pymavlink can still raise on odd input; never let it out
+            self.parse_errors += 1
+            self.parser = self._new_parser()
+            return [mavlink.MAVLink_bad_data(bytearray(data), "parser error")]
+        if self.parser.buf_len() > 0:  # datagram ended inside a frame
+            self.truncated += 1
+            self.parser = self._new_parser()
+            msgs.append(mavlink.MAVLink_bad_data(bytearray(), "truncated datagram"))
+        return msgs
+
+    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        buf = msg.pack(self.packer)
+        self.packer.seq = (self.packer.seq + 1) % 256
+        return buf
+
+
+class SitlHarness:
+    """The simulated vehicle and target on two loopback UDP endpoints."""
+
+    def __init__(self, mission: Any, trajectory: TargetTrajectory,
+                 initial_state: VehicleState, options: SitlOptions | None = None) -> None:
+        self.options = o = options or SitlOptions()
+        self.mission = mission
+        link = mission.link
+        origin = GeodeticOrigin(*link.origin)
+        tau, acc = _dynamics(mission, o)
+        self.autopilot = SimulatedAutopilot(
+            initial_state,
+            AutopilotConfig(dialect=o.autopilot, system_id=o.system_id, origin=origin,
+                            limits=mission.vehicles[0].limits, time_constant_s=tau,
+                            max_accel_m_s2=acc),
+            start=o.start)
+        target_id = o.target_system_id or link.target_system_id
+        self.publisher = TargetPublisher(
+            trajectory, MeasurementModel(mission.target.measurement, trajectory),
+            TargetPublisherConfig(system_id=target_id, message=o.target_message,
+                                  target_start=o.target_start, origin=origin,
+                                  dropouts_s=o.faults.target_dropouts))
+        self._vehicle = _Wire("vehicle", parse_url(o.vehicle_url), o.system_id, 1, o.faults, 0)
+        self._target = _Wire("target", parse_url(o.target_url), target_id, 1, o.faults, 2)
+        self._pending: list[tuple[float, int, str, _Wire, bytes]] = []
+        self._seq = 0
+        self._dropped_pending = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._t0 = 0.0
+        self.ticks = 0
+        self.late_ticks = 0
+
+    # ------------------------------------------------------------------ lifecycle
+    async def open(self) -> None:
+        """Bind both sockets; raises OSError (e.g. port in use)."""
+        self._loop = asyncio.get_running_loop()
+        self._t0 = self._loop.time()
+        try:
+            self._vehicle.udp = await UdpLink.open(
+                self._vehicle.endpoint, lambda d, a: self._on_datagram(self._vehicle, d, a))
+            self._target.udp = await UdpLink.open(
+                self._target.endpoint, lambda d, a: self._on_datagram(self._target, d, a))
+        except BaseException:
+            self.close()
+            raise
+        self.publisher.start(self.sim_time())
+
+    def close(self) -> None:
+        for w in (self._vehicle, self._target):
+            if w.udp is not None:
+                w.udp.close()
+
+    async def run(self, stop: asyncio.Event | None = None) -> None:
+        """Tick until ``stop`` is set or the task is cancelled (then the sockets close)."""
+        assert self._loop is not None, "open() first"
+        loop = self._loop
+        period = 1.0 / self.options.tick_hz
+        next_t = loop.time()
+        try:
+            while stop is None or not stop.is_set():
+                self.tick(loop.time())
+                next_t += period
+                delay = next_t - loop.time()
+                if delay < 0.0:
+                    self.late_ticks += 1
+                    next_t = loop.time()
+                    delay = 0.0
+                await asyncio.sleep(delay)
+        finally:
+            self.close()
+
+    @property
+    def vehicle_address(self) -> Address:
+        assert self._vehicle.udp is not None
+        return self._vehicle.udp.local_address
+
+    @property
+    def target_address(self) -> Address:
+        assert self._target.udp is not None
+        return self._target.udp.local_address
+
+    def sim_time(self, wall_s: float | None = None) -> float:
+        assert self._loop is not None
+        wall = self._loop.time() if wall_s is None else wall_s
+        return (wall - self._t0) * self.options.time_scale
+
+    # ------------------------------------------------------------------ the loop
+    def tick(self, wall_s: float) -> None:
+        self.ticks += 1
+        self._flush_pending(wall_s)
+        sim = self.sim_time(wall_s)
+        ap = self.autopilot
+        if (self.options.target_start == "offboard" and self.publisher.engaged_at_s is None
+                and ap.engaged_at_s is not None):
+            self.publisher.engage(ap.engaged_at_s)
+        for msg in ap.tick(sim):
+            self._send(self._vehicle, msg, wall_s)
+        for msg in self.publisher.tick(sim):
+            self._send(self._target, msg, wall_s)
+
+    def _on_datagram(self, wire: _Wire, data: bytes, addr: Address) -> None:
+        assert self._loop is not None
+        now = self._loop.time()
+        for at, d in wire.fault_in.process(data, now):
+            if at <= now:
+                self._feed(wire, d, now)
+            else:
+                self._push(at, "in", wire, d)
+        if wire is self._vehicle:  # answer at once (acks, parameter echoes)
+            for msg in self.autopilot.take_outgoing():
+                self._send(wire, msg, now)
+
+    def _feed(self, wire: _Wire, data: bytes, wall_s: float) -> None:
+        sim = self.sim_time(wall_s)
+        core = self.autopilot if wire is self._vehicle else self.publisher
+        for msg in wire.parse(data):
+            core.receive(msg, sim)
+
+    def _send(self, wire: _Wire, msg: mavlink.MAVLink_message, wall_s: float) -> None:
+        for at, d in wire.fault_out.process(wire.pack(msg), wall_s):
+            if at <= wall_s:
+                assert wire.udp is not None
+                wire.udp.send(d)
+            else:
+                self._push(at, "out", wire, d)
+
+    def _push(self, at: float, direction: str, wire: _Wire, data: bytes) -> None:
+        if len(self._pending) >= MAX_PENDING:
+            self._dropped_pending += 1
+            return
+        self._seq += 1
+        heapq.heappush(self._pending, (at, self._seq, direction, wire, data))
+
+    def _flush_pending(self, wall_s: float) -> None:
+        while self._pending and self._pending[0][0] <= wall_s:
+            _, _, direction, wire, data = heapq.heappop(self._pending)
+            if direction == "out":
+                assert wire.udp is not None
+                wire.udp.send(data)
+            else:
+                self._feed(wire, data, wall_s)  # replies leave with this tick
+
+    # ------------------------------------------------------------------ report
+    def summary(self) -> dict[str, Any]:
+        """Counters for the run summary (JSON-serialisable)."""
+        ap = self.autopilot
+        links = {}
+        for w in (self._vehicle, self._target):
+            links[w.name] = {
+                "url": w.endpoint.url,
+                "socket": asdict(w.udp.counters) if w.udp is not None else None,
+                "datagrams_parsed": w.datagrams_in, "truncated": w.truncated,
+                "faults_out": asdict(w.fault_out.counters),
+                "faults_in": asdict(w.fault_in.counters),
+            }
+        return {
+            "autopilot": ap.dialect,
+            "mode": ap.mode,
+            "armed": ap.armed,
+            "landed_state": ap.landed_state,
+            "position_enu_m": [round(float(x), 4) for x in ap.position_enu],
+            "engaged_at_s": ap.engaged_at_s,
+            "vehicle": ap.counters,
+            "target": self.publisher.counters,
+            "links": links,
+            "ticks": self.ticks,
+            "late_ticks": self.late_ticks,
+            "delayed_dropped": self._dropped_pending,
+        }
+
+
+async def run_sitl(mission: Any, trajectory: TargetTrajectory, initial_state: VehicleState,
+                   *, autopilot: str = "px4",
+                   vehicle_url: str = "udpout://127.0.0.1:14540",
+                   target_url: str = "udpout://127.0.0.1:14560",
+                   start: str = "air", target_start: str = "offboard",
+                   faults: FaultConfig | None = None,
+                   time_constant_s: float | None = None, max_accel_m_s2: float | None = None,
+                   ready: Ready = None, stop: asyncio.Event | None = None,
+                   time_scale: float = 1.0, options: SitlOptions | None = None,
+                   ) -> dict[str, Any]:
+    """Run the harness until ``stop`` is set (or the task is cancelled); its summary.
+
+    ``ready`` is set (an ``asyncio.Event``) or called with the :class:`SitlHarness`
+    (a callable) once both sockets are open. ``options``, when given, replaces the
+    keyword settings.
+    """
+    opts = options or SitlOptions(
+        autopilot=autopilot, vehicle_url=vehicle_url, target_url=target_url, start=start,
+        target_start=target_start, faults=faults or FaultConfig(),
+        time_constant_s=time_constant_s, max_accel_m_s2=max_accel_m_s2,
+        time_scale=time_scale)
+    harness = SitlHarness(mission, trajectory, initial_state, opts)
+    await harness.open()
+    if isinstance(ready, asyncio.Event):
+        ready.set()
+    elif ready is not None:
+        ready(harness)
+    await harness.run(stop)
+    return harness.summary()
+
+
+def sitl_command(mission: Any, trajectory: TargetTrajectory, initial_state: VehicleState,
+                 options: SitlOptions) -> int:
+    """``parnav sitl``: run until SIGINT / SIGTERM; ``ready`` on stderr once listening.
+
+    Exit status: 0 after a signal, 2 for a bad URL, 1 when a socket cannot be opened.
+    On exit one line ``sitl summary: {json}`` goes to stderr.
+    """
+    try:
+        parse_url(options.vehicle_url)
+        parse_url(options.target_url)
+    except EndpointError as exc:
+        print(f"parnav sitl: {exc}", file=sys.stderr)
+        return 2
+
+    summary: dict[str, Any] = {}
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        stop = asyncio.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        try:
+            summary.update(await run_sitl(
+                mission, trajectory, initial_state, options=options,
+                ready=lambda _h: print("ready", file=sys.stderr, flush=True), stop=stop))
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(Exception):
+                    loop.remove_signal_handler(sig)
+
+    try:
+        asyncio.run(main())
+    except OSError as exc:
+        print(f"parnav sitl: cannot open a socket: {exc}", file=sys.stderr)
+        return 1
+    print(f"sitl summary: {json.dumps(summary, default=str)}", file=sys.stderr, flush=True)
+    return 0
