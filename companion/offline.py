@@ -16,9 +16,11 @@ import numpy as np
 from companion.mission_model import Mission, VehicleSpec
 from companion.nav_step import NavStep, nav_params
 from companion.navigator import Navigator
+from estimation.target_estimate import predict
 from guidance.frames import los_angles
 from guidance.intercept import step_approach
 from guidance.oracle import oracle_time_piecewise
+from sitl_harness.models.measurement import MeasurementModel
 from sitl_harness.models.target import TargetTrajectory
 from sitl_harness.models.vehicle import VehicleDynamics, VehicleState, advance
 
@@ -95,9 +97,6 @@ def check_supported(mission: Mission) -> None:
         raise UnsupportedFeature("obstacles", "obstacle avoidance is not implemented yet")
     if mission.map is not None:
         raise UnsupportedFeature("map", "occupied-cell maps are not implemented yet")
-    if not mission.target.measurement.is_perfect:
-        raise UnsupportedFeature(
-            "target.measurement", "noisy or sparse measurements are not implemented yet")
     if mission.arrival != "independent":
         raise UnsupportedFeature("arrival", "synchronous arrival is not implemented yet")
     if mission.geofence is not None:
@@ -154,6 +153,9 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True) -> S
             run.intercept_point_m = v.position_m.copy()
         runs.append(run)
 
+    # the same measurement model as the SITL target publisher: rate, noise, dropouts
+    sensor = MeasurementModel(mission.target.measurement, traj)
+    last_sample = -1
     n_flown = 0
     for k in range(K):
         active = [i for i, r in enumerate(runs) if not r.intercepted]
@@ -163,14 +165,23 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True) -> S
         v_G = (p_G[k + 1] - p_G[k]) / Ts
         dt = min(Ts, mission.max_time_s - t)
         n_flown = k + 1
+        sample = sensor.latest(t)  # None while the target is in a dropout
+        fresh = sample is not None and sample.n != last_sample
+        if fresh:
+            last_sample = sample.n
         for i in active:
-            run, state = runs[i], states[i]
-            estimate = navigators[i].measure(t, p_G[k], v_G)
-            step = navigators[i].step(k, t, state.p_m, state.flight, estimate)
-            new_state = advance(state, step.v_setpoint, dt, dyns[i])
-            run.infeasible_steps += not step.feasible
-            if record:
-                run.steps.append(step)
+            run, state, nav = runs[i], states[i], navigators[i]
+            if fresh:
+                nav.measure(sample.t_s, sample.p_enu_m, sample.v_enu_m_s)
+            if nav.last_estimate is None:  # nothing seen yet: fly on as before
+                new_state = advance(state, state.flight.velocity, dt, dyns[i])
+            else:
+                estimate = predict(nav.last_estimate, t)
+                step = nav.step(k, t, state.p_m, state.flight, estimate)
+                new_state = advance(state, step.v_setpoint, dt, dyns[i])
+                run.infeasible_steps += not step.feasible
+                if record:
+                    run.steps.append(step)
             p_G_end = p_G[k] + dt * v_G
             approach = step_approach(p_G[k] - state.p_m, p_G_end - new_state.p_m, dt, R)
             run.miss_distance_m = min(run.miss_distance_m, approach.closest_m)

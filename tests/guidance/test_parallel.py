@@ -95,3 +95,26 @@ def test_los_shaping_reaches_commanded_angles(mission_factory):
     assert errors[0] > 20.0  # starts well away from the commanded LOS
     assert errors[-1] < 0.5  # and arrives along it
     assert any(s.law_mode.endswith("+shaping") for s in run.steps)
+
+
+def test_sparse_measurements_and_a_dropout_still_intercept(mission_factory):
+    from dataclasses import replace
+
+    from companion.mission_model import MeasurementSpec
+
+    m = mission_factory(p_V=(0, 0, 50), p_G=(400, 300, 120), speed=20.0, v_G=8.0,
+                        target_fpa=0.05, target_heading="0.3 + 0.01*t", Ts=0.05, R=1.0)
+    sparse = replace(m, target=replace(m.target, measurement=MeasurementSpec(
+        rate_hz=5.0, dropouts_s=((5.0, 10.0),))))
+    exact = simulate(m).vehicles[0]
+    run = simulate(sparse).vehicles[0]
+    assert run.intercepted and exact.intercepted
+    assert run.time_s == pytest.approx(exact.time_s, rel=0.05)
+    # in the dropout the step flies on one prediction from the last sample: the
+    # estimated target velocity changes at a constant rate there
+    in_gap = [s for s in run.steps if 5.3 < s.t_s < 9.9]
+    dv = np.diff([s.target.v_m_s for s in in_gap], axis=0) / 0.05
+    assert np.ptp(dv, axis=0).max() < 1e-6
+    before = [s for s in run.steps if 1.0 < s.t_s < 4.9]
+    dv_before = np.diff([s.target.v_m_s for s in before], axis=0) / 0.05
+    assert np.ptp(dv_before, axis=0).max() > 1e-3  # fresh samples every 0.2 s
