@@ -112,7 +112,8 @@ async def demo_engagement(mission: Mission, *, autopilot: str = "px4",
                           backend: str = "pymavlink", log_dir: Path | None = None,
                           faults=None, stop: asyncio.Event | None = None,
                           rate_hz: float | None = None,
-                          on_harness=None) -> tuple[RunReport, dict]:
+                          on_harness=None, start: str = "air",
+                          takeoff_alt_m: float | None = None) -> tuple[RunReport, dict]:
     """Harness + companion on free loopback ports, in this event loop.
 
     ``on_harness(harness)`` is called once the harness's sockets are open (tests use it
@@ -134,13 +135,14 @@ async def demo_engagement(mission: Mission, *, autopilot: str = "px4",
     sitl = asyncio.create_task(run_sitl(
         mission, traj, init, autopilot=autopilot,
         vehicle_url=f"udpout://127.0.0.1:{vport}", target_url=f"udpout://127.0.0.1:{tport}",
-        start="air", target_start="offboard", faults=faults or FaultConfig(),
+        start=start, target_start="offboard", faults=faults or FaultConfig(),
         ready=harness_ready, stop=sitl_stop))
     try:
         await asyncio.wait_for(ready.wait(), 10.0)
         cfg = RunConfig(mission=mission, vehicle_url=f"udpin://127.0.0.1:{vport}",
                         target_url=f"udpin://127.0.0.1:{tport}", backend=backend,
-                        rate_hz=rate_hz or mission.link.setpoint_rate_hz, log_dir=log_dir)
+                        rate_hz=rate_hz or mission.link.setpoint_rate_hz, log_dir=log_dir,
+                        takeoff_alt_m=takeoff_alt_m)
         report = await run_companion(cfg, stop)
     finally:
         sitl_stop.set()

@@ -61,16 +61,18 @@ def run(coro, timeout_s=120):
 @pytest.mark.parametrize("backend,autopilot", [
     ("pymavlink", "px4"), ("pymavlink", "ardupilot"), ("mavsdk", "px4"), ("mavsdk", "ardupilot"),
 ])
-def test_short_engagement_intercepts(backend, autopilot, tmp_path):
-    report, harness = run(demo_engagement(short_mission(), backend=backend,
-                                          autopilot=autopilot, log_dir=tmp_path))
+def test_demo_intercepts(backend, autopilot, tmp_path):
+    report, harness = run(demo_engagement(load_mission(DEMO), backend=backend,
+                                          autopilot=autopilot, log_dir=tmp_path), 150)
     s = report.summary()
     assert report.outcome == "intercepted", s
     v = s["vehicles"][0]
     assert v["intercepted"] and v["time_s"] >= 0.95 * v["oracle_time_s"]
     assert v["time_s"] < 1.5 * v["oracle_time_s"]
-    assert s["link"]["rate_hz"] > 40 and s["link"]["setpoints_sent"] > 300
+    assert s["link"]["rate_hz"] > 40 and s["link"]["setpoints_sent"] > 1000
     assert harness["mode"] in ("LOITER", "BRAKE")  # left in hold
+    # events went out as STATUSTEXT ("engaged", "intercepted")
+    assert harness["vehicle"]["received_by_type"].get("STATUSTEXT", 0) >= 2
     # the log is JSON lines, ending with the summary
     lines = (tmp_path / "flight.jsonl").read_text().splitlines()
     assert json.loads(lines[-1])["summary"]["vehicles"][0]["intercepted"] is True
@@ -85,6 +87,13 @@ def test_short_engagement_intercepts(backend, autopilot, tmp_path):
                 break
             kinds.add(m.get_type())
         assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED"} <= kinds
+
+
+@pytest.mark.timeout(180)
+def test_takeoff_from_the_ground_then_intercept():
+    report, harness = run(demo_engagement(short_mission(), start="ground", takeoff_alt_m=30.0))
+    assert report.outcome == "intercepted", report.summary()
+    assert harness["armed"] is True
 
 
 @pytest.mark.timeout(180)
