@@ -14,6 +14,11 @@ Per packet, in this order and with one draw each from ``np.random.default_rng``:
   independently for each copy, so reordering happens only through jitter;
 - duplicated with probability ``duplicate`` (the copy has its own delay).
 
+Draws come from one random stream per packet class, ``default_rng([seed, stream,
+class])``: with ``classify`` (the shell passes the MAVLink message id), the fate of the
+k-th heartbeat depends on the seed only, not on how much telemetry happened to be sent
+between two heartbeats, so a run with wall-clock timing still repeats its faults.
+
 ``target_dropouts`` are windows of engagement time (seconds since the target started)
 during which the target publisher sends no target data; the injector itself does not
 know engagement time, so the publisher applies them (see ``target_publisher``).
@@ -22,6 +27,7 @@ know engagement time, so the publisher applies them (see ``target_publisher``).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,14 +81,24 @@ class FaultCounters:
 
 @dataclass
 class FaultInjector:
-    """One direction of one link. ``stream`` separates the random streams of directions."""
+    """One direction of one link. ``stream`` separates the random streams of directions;
+    ``classify(data) -> int >= 0`` separates packet classes (None: a single class)."""
 
     config: FaultConfig = field(default_factory=FaultConfig)
     stream: int = 0
+    classify: Callable[[bytes], int] | None = None
     counters: FaultCounters = field(default_factory=FaultCounters)
 
     def __post_init__(self) -> None:
-        self._rng = np.random.default_rng([int(self.config.seed), int(self.stream)])
+        self._rngs: dict[int, np.random.Generator] = {}
+
+    def _rng_for(self, data: bytes) -> np.random.Generator:
+        cls = max(int(self.classify(data)), 0) if self.classify is not None else 0
+        rng = self._rngs.get(cls)
+        if rng is None:
+            rng = self._rngs[cls] = np.random.default_rng(
+                [int(self.config.seed), int(self.stream), cls])
+        return rng
 
     def process(self, data: bytes, now_s: float) -> list[tuple[float, bytes]]:
         """The copies of ``data`` to deliver and when (absolute times, >= ``now_s``)."""
@@ -91,12 +107,13 @@ class FaultInjector:
         if not c.link_faults:
             self.counters.delivered += 1
             return [(now_s, data)]
-        u_loss, u_corrupt, u_dup, u_j1, u_j2 = self._rng.random(5)
+        rng = self._rng_for(data)
+        u_loss, u_corrupt, u_dup, u_j1, u_j2 = rng.random(5)
         if u_loss < c.loss:
             self.counters.lost += 1
             return []
         if u_corrupt < c.corrupt and data:
-            data = self._flip(data)
+            data = self._flip(data, rng)
             self.counters.corrupted += 1
         out = [(now_s + self._delay_s(u_j1), data)]
         if u_dup < c.duplicate:
@@ -109,9 +126,19 @@ class FaultInjector:
         c = self.config
         return max(0.0, c.latency_ms + (2.0 * u - 1.0) * c.jitter_ms) / 1000.0
 
-    def _flip(self, data: bytes) -> bytes:
+    @staticmethod
+    def _flip(data: bytes, rng: np.random.Generator) -> bytes:
         buf = bytearray(data)
-        n = int(self._rng.integers(1, 4))
-        for i in self._rng.integers(0, len(buf), size=n):
-            buf[int(i)] ^= int(self._rng.integers(1, 256))
+        n = int(rng.integers(1, 4))
+        for i in rng.integers(0, len(buf), size=n):
+            buf[int(i)] ^= int(rng.integers(1, 256))
         return bytes(buf)
+
+
+def mavlink_message_id(data: bytes) -> int:
+    """The message id in a MAVLink 1 or 2 frame's header (0 if it is not one)."""
+    if len(data) >= 10 and data[0] == 0xFD:
+        return data[7] | data[8] << 8 | data[9] << 16
+    if len(data) >= 6 and data[0] == 0xFE:
+        return data[5]
+    return 0

@@ -43,7 +43,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance.geodesy import GeodeticOrigin
 from sitl_harness.autopilot import AutopilotConfig, SimulatedAutopilot
-from sitl_harness.faults import FaultConfig, FaultInjector
+from sitl_harness.faults import FaultConfig, FaultInjector, mavlink_message_id
 from sitl_harness.models.measurement import MeasurementModel
 from sitl_harness.models.target import TargetTrajectory
 from sitl_harness.models.vehicle import VehicleState
@@ -115,8 +115,8 @@ class _Wire:
         self.udp: UdpLink | None = None
         self.packer = mavlink.MAVLink(None, system_id, component_id)
         self.parser = self._new_parser()
-        self.fault_out = FaultInjector(faults, stream=stream_base)
-        self.fault_in = FaultInjector(faults, stream=stream_base + 1)
+        self.fault_out = FaultInjector(faults, stream_base, mavlink_message_id)
+        self.fault_in = FaultInjector(faults, stream_base + 1, mavlink_message_id)
         self.datagrams_in = 0
         self.truncated = 0
         self.parse_errors = 0

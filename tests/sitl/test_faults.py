@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_harness.faults import FaultConfig, FaultInjector
+from sitl_harness.faults import FaultConfig, FaultInjector, mavlink_message_id
 
 N = 10_000
 
@@ -36,6 +36,30 @@ def test_loss_rate_for_a_seed_is_within_bounds_and_reproducible():
     other = FaultInjector(cfg, stream=1)
     assert [other.process(b"x", i * 0.01) for i in range(N)] != delivered
     assert inj.counters.lost == round(lost * N) and inj.counters.packets == N
+
+
+def test_the_fate_of_each_message_type_does_not_depend_on_interleaving():
+    mav = mavlink.MAVLink(None, 1, 1)
+    hb = mavlink.MAVLink_heartbeat_message(2, 12, 1, 0, 4, 3).pack(mav)
+    pos = packets(1)[0]
+    assert (mavlink_message_id(hb), mavlink_message_id(pos)) == (0, 32)
+    cfg = FaultConfig(loss=0.3, seed=8)
+    gen = np.random.default_rng(1)
+
+    def heartbeat_fates(n_between, classify=mavlink_message_id) -> list[bool]:
+        inj = FaultInjector(cfg, classify=classify)
+        fates = []
+        for n in n_between:
+            for _ in range(n):
+                inj.process(pos, 0.0)
+            fates.append(bool(inj.process(hb, 0.0)))
+        return fates
+
+    first, second = (list(gen.integers(0, 60, size=200)) for _ in range(2))
+    a, b = heartbeat_fates(first), heartbeat_fates(second)
+    assert a == b and 0.2 < 1 - np.mean(a) < 0.4
+    # without classes, one stream: the telemetry in between changes the fates
+    assert heartbeat_fates(first, None) != heartbeat_fates(second, None)
 
 
 def test_latency_and_jitter_bounds():
