@@ -708,6 +708,7 @@ class _Builder:
                 los_pitch=angle(gd, "los_pitch"),
                 los_yaw=angle(gd, "los_yaw"),
                 N=float(gd.get("N", 3.0)),
+                predictive=bool(gd.get("predictive", False)),
             ),
         )
 

@@ -33,6 +33,7 @@ class GuidanceSpec:
     los_pitch: Expression | None = None  # commanded LOS pitch xi_L (expression of k, t)
     los_yaw: Expression | None = None  # commanded LOS yaw vartheta_L (expression of k, t)
     N: float = 3.0  # ppn / apn navigation constant
+    predictive: bool = False  # parallel only: aim where the estimated acceleration takes it
 
 
 @dataclass(frozen=True)

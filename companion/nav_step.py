@@ -61,6 +61,7 @@ def build_law(spec: GuidanceSpec, negative_speed: bool = False) -> GuidanceLaw:
             los_pitch=spec.los_pitch,
             los_yaw=spec.los_yaw,
             negative_speed=negative_speed,
+            predictive=spec.predictive,
         )
     if spec.law == "ppn":
         return PPN(N=spec.N)
@@ -79,6 +80,7 @@ def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None) -> NavPa
         los_pitch=vehicle.guidance.los_pitch if law == "parallel" else None,
         los_yaw=vehicle.guidance.los_yaw if law == "parallel" else None,
         N=vehicle.guidance.N,
+        predictive=vehicle.guidance.predictive and law == "parallel",
     )
     assert vehicle.limits is not None
     return NavParams(

@@ -30,6 +30,7 @@ from guidance.frames import M_IL, angles, cross, direction, dot, los_angles, nor
 from guidance.law import Engagement, LawCommand
 
 K_L_DEFAULT = 0.5  # LOS-shaping gain, 1/s (§5)
+T_GO_MAX_S = 20.0  # predictive option: horizon cap on the time-to-go, s
 SHAPING_RESERVE = 0.15  # fraction of v_V kept for closing while shaping (§5)
 
 
@@ -147,6 +148,34 @@ def los_shaping(
     return float(np.clip(s, 0.0, 1.0)) * u
 
 
+def predicted_target_velocity(e: np.ndarray, rho: float, v_G: np.ndarray, a_G: np.ndarray,
+                              v_V: float) -> np.ndarray:
+    """The predictive option (our addition, not in the paper).
+
+    Plain parallel navigation assumes the target keeps its current velocity. With an
+    estimated acceleration ``a_G`` held over the time-to-go ``t_go``, the target's mean
+    velocity until intercept is ``v_G + a_G t_go / 2`` (its displacement is
+    ``v_G t + a_G t^2 / 2``); flying parallel navigation on that velocity aims at where
+    the target will be. ``t_go = rho / closing speed`` from the plain solution, refined
+    once with the predicted one and capped at ``T_GO_MAX_S``; when no collision course
+    exists the current velocity is used.
+    """
+    v_pn, ok = parallel_velocity(e, v_G, v_V)
+    if not ok:
+        return v_G
+    v_eff = v_G
+    for _ in range(2):
+        closing = float(dot(v_pn - v_eff, e))
+        if closing <= 1e-6:
+            return v_G
+        t_go = min(rho / closing, T_GO_MAX_S)
+        v_eff = v_G + 0.5 * t_go * a_G
+        v_pn, ok = parallel_velocity(e, v_eff, v_V)
+        if not ok:
+            return v_G
+    return v_eff
+
+
 AngleFn = Callable[[float, float], float]
 
 
@@ -165,6 +194,7 @@ class ParallelNavigation:
     los_yaw: AngleFn | None = None
     k_L: float = K_L_DEFAULT
     negative_speed: bool = False  # the mission wrote v_V < 0 (cases 3-4)
+    predictive: bool = False  # aim with the estimated acceleration over the time-to-go
     name: str = "parallel"
 
     def command(self, eng: Engagement) -> LawCommand:
@@ -174,6 +204,9 @@ class ParallelNavigation:
             return LawCommand(np.zeros(3), True, "at_target")
         e = r / rho
         v_G = np.asarray(eng.v_G, dtype=float)
+        if self.predictive:
+            v_G = predicted_target_velocity(e, rho, v_G, np.asarray(eng.a_G, dtype=float),
+                                            eng.speed_m_s)
         shaped = False
         if self.los_pitch is not None or self.los_yaw is not None:
             xi_now, th_now = los_angles(e)

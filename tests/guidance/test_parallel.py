@@ -118,3 +118,19 @@ def test_sparse_measurements_and_a_dropout_still_intercept(mission_factory):
     before = [s for s in run.steps if 1.0 < s.t_s < 4.9]
     dv_before = np.diff([s.target.v_m_s for s in before], axis=0) / 0.05
     assert np.ptp(dv_before, axis=0).max() > 1e-3  # fresh samples every 0.2 s
+
+
+def test_predictive_option_aims_ahead_of_an_accelerating_target():
+    from guidance.parallel import predicted_target_velocity
+
+    e = np.array([1.0, 0.0, 0.0])
+    v_G = np.array([0.0, 5.0, 0.0])
+    a_G = np.array([0.0, 1.0, 0.0])
+    v_eff = predicted_target_velocity(e, 200.0, v_G, a_G, 20.0)
+    # t_go from the plain course: 200 / sqrt(20^2 - 5^2) = 10.3 s, refined with v_eff
+    assert 4.0 < (v_eff - v_G)[1] < 6.0 and abs(v_eff[0]) < 1e-12
+    assert np.allclose(predicted_target_velocity(e, 200.0, v_G, np.zeros(3), 20.0), v_G)
+    # a target that accelerates too hard for a collision course: no prediction
+    assert np.allclose(predicted_target_velocity(e, 200.0, np.array([0, 19.9, 0.0]),
+                                                 np.array([0, 5.0, 0]), 20.0),
+                       [0, 19.9, 0.0])
