@@ -22,11 +22,10 @@ import numpy as np
 
 from companion.mission_model import Mission
 from companion.nav_step import nav_params
-from companion.navigator import Navigator
+from companion.navigator import Navigator, make_estimator
 from companion.run_log import JsonlLog
 from companion.supervisor import HOLD, OFFBOARD, Inputs, Supervisor
 from companion.vehicle_link import LinkTimeout
-from estimation.target_estimate import predict
 from guidance.frames import enu_to_ned, ned_to_enu
 from guidance.intercept import step_approach
 from guidance.oracle import oracle_time_piecewise
@@ -136,7 +135,8 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     mission = cfg.mission
     spec = mission.vehicles[cfg.vehicle_index]
     period = 1.0 / cfg.rate_hz
-    nav = Navigator(nav_params(spec, period))
+    nav = Navigator(nav_params(spec, period),
+                    make_estimator(mission.target.measurement, exact=False))
     report = RunReport(mission, nav.params.law.name, spec.name)
     log = None
     tlog = None
@@ -241,9 +241,14 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
             t_eng = sup.engagement_time(now)
             if meas.arrival_s != last_meas_arrival:
                 last_meas_arrival = meas.arrival_s
-                v_meas = meas.v_enu_m_s if meas.v_enu_m_s is not None else np.zeros(3)
-                nav.measure(sup.engagement_time(meas.arrival_s), meas.p_enu_m, v_meas)
-            est = predict(nav.last_estimate, t_eng)
+                nav.measure(sup.engagement_time(meas.arrival_s), meas.p_enu_m,
+                            meas.v_enu_m_s, meas.position_var_m2)
+            est = nav.estimate_at(t_eng)
+            if est is None:  # every measurement so far was refused: keep still
+                vehicle.send_velocity_ned(np.zeros(3))
+                report.setpoints_sent += 1
+                last_send = now
+                continue
             p_V = ned_to_enu(tel.p_ned_m) + (now - tel.arrival_s) * ned_to_enu(tel.v_ned_m_s)
             flight = nav.commanded_flight or nav.flight_from_velocity(ned_to_enu(tel.v_ned_m_s))
             step = nav.step(k, t_eng, p_V, flight, est)
@@ -279,6 +284,8 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
                     "v_cmd": step.v_cmd, "v_setpoint": step.v_setpoint,
                     "limited": [step.limited.speed, step.limited.M1, step.limited.M2],
                     "law_mode": step.law_mode, "latency_ms": report.latencies_ms[-1],
+                    "target_P_diag": None if est.P is None else np.diag(est.P),
+                    "C_LOS": step.C_LOS, "gated": nav.gated,
                 }, now)
         if action.request_mode and (mode_task is None or mode_task.done()):
             mode_task = asyncio.create_task(request_mode(action.request_mode))

@@ -13,12 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.mission_model import GuidanceSpec, VehicleSpec
+from estimation.los_covariance import los_covariance_from_parts
 from estimation.target_estimate import TargetEstimate
 from guidance.baselines import APN, PPN, PurePursuit
 from guidance.frames import M_IL, los_angles
 from guidance.law import Engagement, GuidanceLaw
 from guidance.limits import FlightState, LimitFlags, RateLimits, apply_limits
 from guidance.parallel import ParallelNavigation
+
+_ZERO3 = np.zeros((3, 3))
 
 
 @dataclass(frozen=True)
@@ -51,6 +54,7 @@ class NavStep:
     rho_dot: float  # predicted over the step with v_setpoint, m/s
     xi_L_dot: float  # rad/s
     vartheta_L_dot: float  # rad/s
+    C_LOS: np.ndarray | None = None  # 2x2 covariance of (xi_L, vartheta_L), eqs 39-48 corrected
 
 
 def build_law(spec: GuidanceSpec, negative_speed: bool = False) -> GuidanceLaw:
@@ -121,10 +125,14 @@ def nav_step(
         th_dot = float(e2 @ v_rel) / (rho * cos_xi) if abs(cos_xi) > 1e-12 else float("nan")
     else:
         rho_dot = xi_dot = th_dot = 0.0
+    C_LOS = None
+    if target.P is not None:
+        # the vehicle's own position is taken as known (autopilot EKF, metre level)
+        C_LOS = los_covariance_from_parts(target.p_m, p_V, target.P[:3, :3], _ZERO3)
     return NavStep(
         k=k, t_s=t_s, p_V=np.asarray(p_V, dtype=float), v_V=v_V, target=target,
         rho=rho, xi_L=xi_L, vartheta_L=vartheta_L,
         law=params.law.name, law_mode=cmd.mode, feasible=cmd.feasible,
         v_cmd=cmd.v_cmd, v_setpoint=v_sp, flight=new_flight, limited=flags,
-        rho_dot=rho_dot, xi_L_dot=xi_dot, vartheta_L_dot=th_dot,
+        rho_dot=rho_dot, xi_L_dot=xi_dot, vartheta_L_dot=th_dot, C_LOS=C_LOS,
     )

@@ -4,6 +4,13 @@ It owns what must persist between steps (the target estimator and the limiter's 
 memory) and calls the pure :func:`companion.nav_step.nav_step`. The offline simulator
 and the asyncio daemon both drive a :class:`Navigator`; only where the vehicle state
 and the target measurements come from differs.
+
+The estimator is the filterpy :class:`~estimation.tracker.TargetTracker` (IMM over
+constant-velocity and constant-acceleration models) whenever measurements are real:
+noisy, sparse or arriving over MAVLink. Only the offline simulator with the mission's
+default *perfect* measurement (exact position and held velocity every step) uses
+:class:`~estimation.target_estimate.PerfectMeasurementEstimator`, because there is
+nothing to filter and a filter would only add lag to the paper's discrete model.
 """
 
 from __future__ import annotations
@@ -13,22 +20,62 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from companion.nav_step import NavParams, NavStep, nav_step
-from estimation.target_estimate import PerfectMeasurementEstimator, TargetEstimate
+from estimation.target_estimate import PerfectMeasurementEstimator, TargetEstimate, predict
+from estimation.tracker import TargetTracker
 from guidance.limits import FlightState
+
+ESTIMATORS = ("auto", "raw", "cv", "ca", "imm")
+
+
+def make_estimator(measurement, exact: bool, kind: str = "auto",
+                   ) -> PerfectMeasurementEstimator | TargetTracker:
+    """The estimator for a mission ``MeasurementSpec``; ``exact`` = truth is fed as is.
+
+    ``kind``: ``auto`` (the tracker's IMM, or pass-through for exact perfect data),
+    ``raw`` (the latest measurement extrapolated, for comparisons: what guidance must
+    not be fed, guidance-math §12), or a tracker model ``cv`` / ``ca`` / ``imm``.
+    """
+    if kind not in ESTIMATORS:
+        raise ValueError(f"estimator must be one of {ESTIMATORS}, not {kind!r}")
+    if kind == "raw" or (kind == "auto" and exact and measurement.is_perfect):
+        return PerfectMeasurementEstimator()
+    return TargetTracker.from_measurement_spec(
+        measurement, model="imm" if kind == "auto" else kind)
 
 
 @dataclass
 class Navigator:
     params: NavParams
-    estimator: PerfectMeasurementEstimator = field(default_factory=PerfectMeasurementEstimator)
+    estimator: PerfectMeasurementEstimator | TargetTracker = field(
+        default_factory=PerfectMeasurementEstimator)
     last_step: NavStep | None = None
     last_estimate: TargetEstimate | None = None
+    gated: int = 0  # measurements the tracker refused (chi-square gate or invalid)
     _flight: FlightState | None = None
 
-    def measure(self, t_s: float, p_enu_m: np.ndarray, v_enu_m_s: np.ndarray) -> TargetEstimate:
-        """Feed one target measurement (engagement time ``t_s``)."""
-        self.last_estimate = self.estimator.update(t_s, p_enu_m, v_enu_m_s)
-        return self.last_estimate
+    def measure(self, t_s: float, p_enu_m: np.ndarray, v_enu_m_s: np.ndarray | None,
+                position_var_m2: np.ndarray | None = None) -> bool:
+        """Feed one target measurement (engagement time ``t_s``); False if refused."""
+        if isinstance(self.estimator, TargetTracker):
+            if position_var_m2 is not None and not np.all(np.asarray(position_var_m2) > 0):
+                position_var_m2 = None  # an exact sensor: the tracker's floor applies
+            out = self.estimator.update(t_s, p_enu_m, v_enu_m_s, R_p=position_var_m2)
+            if not out.accepted:
+                self.gated += 1
+                return False
+            self.last_estimate = self.estimator.estimate()
+            return True
+        v = np.zeros(3) if v_enu_m_s is None else v_enu_m_s
+        self.last_estimate = self.estimator.update(t_s, p_enu_m, v)
+        return True
+
+    def estimate_at(self, t_s: float) -> TargetEstimate | None:
+        """The target estimate predicted to ``t_s`` (None before any measurement)."""
+        if self.last_estimate is None:
+            return None
+        if isinstance(self.estimator, TargetTracker):
+            return self.estimator.estimate(max(t_s, self.estimator.t_s))
+        return predict(self.last_estimate, t_s)
 
     @property
     def commanded_flight(self) -> FlightState | None:

@@ -15,8 +15,7 @@ import numpy as np
 
 from companion.mission_model import Mission, VehicleSpec
 from companion.nav_step import NavStep, nav_params
-from companion.navigator import Navigator
-from estimation.target_estimate import predict
+from companion.navigator import Navigator, make_estimator
 from guidance.frames import los_angles
 from guidance.intercept import step_approach
 from guidance.oracle import oracle_time_piecewise
@@ -119,8 +118,10 @@ def initial_state(vehicle: VehicleSpec, p_G0: np.ndarray) -> VehicleState:
     return VehicleState.initial(vehicle.position_m, vehicle.physical_speed_m_s, mu, varpi)
 
 
-def simulate(mission: Mission, law: str | None = None, record: bool = True) -> SimulationResult:
-    """Run the whole engagement; ``law`` overrides every vehicle's guidance law."""
+def simulate(mission: Mission, law: str | None = None, record: bool = True,
+             estimator: str = "auto") -> SimulationResult:
+    """Run the whole engagement; ``law`` overrides every vehicle's guidance law;
+    ``estimator`` chooses what guidance is fed (:func:`companion.navigator.make_estimator`)."""
     check_supported(mission)
     Ts = mission.sample_time_s
     R = mission.capture_radius_m
@@ -138,7 +139,8 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True) -> S
     dyns = []
     for v in mission.vehicles:
         p = nav_params(v, Ts, law)
-        navigators.append(Navigator(p))
+        navigators.append(Navigator(p, make_estimator(mission.target.measurement, exact=True,
+                                                         kind=estimator)))
         dyns.append(VehicleDynamics(v.limits, v.dynamics.time_constant_s,
                                     v.dynamics.max_accel_m_s2))
         states.append(initial_state(v, p_G[0]))
@@ -172,11 +174,12 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True) -> S
         for i in active:
             run, state, nav = runs[i], states[i], navigators[i]
             if fresh:
-                nav.measure(sample.t_s, sample.p_enu_m, sample.v_enu_m_s)
-            if nav.last_estimate is None:  # nothing seen yet: fly on as before
+                nav.measure(sample.t_s, sample.p_enu_m, sample.v_enu_m_s,
+                            sample.position_cov_diag_m2)
+            estimate = nav.estimate_at(t)
+            if estimate is None:  # nothing seen yet: fly on as before
                 new_state = advance(state, state.flight.velocity, dt, dyns[i])
             else:
-                estimate = predict(nav.last_estimate, t)
                 step = nav.step(k, t, state.p_m, state.flight, estimate)
                 new_state = advance(state, step.v_setpoint, dt, dyns[i])
                 run.infeasible_steps += not step.feasible

@@ -18,6 +18,32 @@ from companion.offline import SimulationResult
 from guidance.frames import enu_to_ned
 
 
+def _ellipsoid(center: np.ndarray, C: np.ndarray, n_sigma: float = 3.0, n: int = 10):
+    """Surface points of the ``n_sigma`` ellipsoid of covariance ``C`` around ``center``."""
+    w, V = np.linalg.eigh(0.5 * (C + C.T))
+    radii = n_sigma * np.sqrt(np.clip(w, 0.0, None))
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n // 2 + 1))
+    sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], axis=-1)
+    pts = center + (sphere * radii) @ V.T
+    return pts[..., 0], pts[..., 1], pts[..., 2]
+
+
+def _draw_uncertainty(ax, res: SimulationResult, conv, n_ellipsoids: int = 12) -> None:
+    """The estimated target path (dashed) and 3-sigma position ellipsoids along it."""
+    steps = [s for s in res.vehicles[0].steps if s.target.P is not None]
+    if not steps:
+        return
+    est = conv(np.array([s.target.p_m for s in steps]))
+    ax.plot(est[:, 0], est[:, 1], est[:, 2], color="gray", lw=0.8, ls="--",
+            label="target estimate (3σ ellipsoids)")
+    flip = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])
+    for s in steps[:: max(1, len(steps) // n_ellipsoids)]:
+        C = s.target.P[:3, :3]
+        C = flip @ C @ flip.T if conv is enu_to_ned else C
+        x, y, z = _ellipsoid(conv(s.target.p_m), C)
+        ax.plot_wireframe(x, y, z, color="gray", lw=0.3, alpha=0.6)
+
+
 def plot_results(
     results: dict[str, SimulationResult], path: Path, title: str | None = None
 ) -> None:
@@ -32,6 +58,7 @@ def plot_results(
     pg = conv(first.target.positions(n_target))
     ax.plot(pg[:, 0], pg[:, 1], pg[:, 2], color="black", lw=1.5, label="target")
     ax.scatter(*pg[0], color="black", marker="o", s=25)
+    _draw_uncertainty(ax, first, conv)
     i = 0
     for label, res in results.items():
         for run in res.vehicles:

@@ -110,14 +110,15 @@ def test_sparse_measurements_and_a_dropout_still_intercept(mission_factory):
     run = simulate(sparse).vehicles[0]
     assert run.intercepted and exact.intercepted
     assert run.time_s == pytest.approx(exact.time_s, rel=0.05)
-    # in the dropout the step flies on one prediction from the last sample: the
-    # estimated target velocity changes at a constant rate there
-    in_gap = [s for s in run.steps if 5.3 < s.t_s < 9.9]
-    dv = np.diff([s.target.v_m_s for s in in_gap], axis=0) / 0.05
-    assert np.ptp(dv, axis=0).max() < 1e-6
-    before = [s for s in run.steps if 1.0 < s.t_s < 4.9]
-    dv_before = np.diff([s.target.v_m_s for s in before], axis=0) / 0.05
-    assert np.ptp(dv_before, axis=0).max() > 1e-3  # fresh samples every 0.2 s
+    # the tracker predicts through the dropout: its position uncertainty only grows
+    # there, while before it drops at every 5 Hz sample (a sawtooth)
+    def trace(steps):
+        return np.array([np.trace(s.target.P[:3, :3]) for s in steps])
+
+    gap = trace([s for s in run.steps if 5.05 < s.t_s < 9.95])
+    assert np.all(np.diff(gap) > 0) and gap[-1] > 5 * gap[0]
+    before = trace([s for s in run.steps if 1.0 < s.t_s < 4.9])
+    assert np.sum(np.diff(before) < 0) >= 15
 
 
 def test_predictive_option_aims_ahead_of_an_accelerating_target():
