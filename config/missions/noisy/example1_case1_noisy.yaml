@@ -1,4 +1,4 @@
-# Example 1, Case 1 with a noisy target sensor (0.5 m, 0.2 m/s at 10 Hz).
+# Example 1, Case 1 with a noisy target sensor (0.5 m, 3 m/s at 10 Hz).
 # Example 1, Case 1 of the paper (Fig. 3): parallel navigation by eq (14).
 # The paper does not state its sample time; we use Ts = 0.1 s (guidance-math §8 gives
 # results for Ts from 0.01 to 2 s: the target's angles are functions of the step index).
@@ -25,5 +25,5 @@ target:
   measurement:
     rate_hz: 10
     position_sigma: 0.5
-    velocity_sigma: 0.2
+    velocity_sigma: 3.0
     seed: 2
