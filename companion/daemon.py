@@ -190,13 +190,24 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
                      max_time_s=mission.max_time_s)
     mode_task: asyncio.Task | None = None
     last_send = -math.inf
-    last_meas_arrival = None
     prev_rel = None
     prev_t = None
     prev_p = None
     k = 0
     engaged_wall = None
     traj = None
+
+    last_meas_arrival = None
+
+    def ingest_target() -> None:
+        """Feed a new target measurement to the tracker. Called right after a setpoint
+        went out, off the telemetry-to-setpoint path (an IMM update costs most of a
+        millisecond); the next step, one telemetry sample later, uses it."""
+        nonlocal last_meas_arrival
+        meas = target.latest_target()
+        if meas is not None and meas.arrival_s != last_meas_arrival:
+            last_meas_arrival = meas.arrival_s
+            nav.measure(meas.arrival_s, meas.p_enu_m, meas.v_enu_m_s, meas.position_var_m2)
 
     async def request_mode(mode: str) -> None:
         try:
@@ -208,6 +219,7 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
             event(f"mode {mode} not accepted: {exc}", 4)
 
     while True:
+        ingest_target()
         deadline = last_send + 1.5 * period
         timeout = max(0.0, deadline - loop.time())
         with contextlib.suppress(TimeoutError, LinkTimeout):
@@ -239,11 +251,7 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
             nav.resync()  # the limiter restarts from measured velocity on (re)engage
         elif action.send == "guidance" and tel is not None and meas is not None:
             t_eng = sup.engagement_time(now)
-            if meas.arrival_s != last_meas_arrival:
-                last_meas_arrival = meas.arrival_s
-                nav.measure(sup.engagement_time(meas.arrival_s), meas.p_enu_m,
-                            meas.v_enu_m_s, meas.position_var_m2)
-            est = nav.estimate_at(t_eng)
+            est = nav.estimate_at(now)  # the tracker runs on the loop clock
             if est is None:  # every measurement so far was refused: keep still
                 vehicle.send_velocity_ned(np.zeros(3))
                 report.setpoints_sent += 1

@@ -25,6 +25,7 @@ from estimation.tracker import TargetTracker
 from guidance.limits import FlightState
 
 ESTIMATORS = ("auto", "raw", "cv", "ca", "imm")
+SHORT_HORIZON_S = 0.25  # up to this far past a measurement the step extrapolates cheaply
 
 
 def make_estimator(measurement, exact: bool, kind: str = "auto",
@@ -74,6 +75,11 @@ class Navigator:
         if self.last_estimate is None:
             return None
         if isinstance(self.estimator, TargetTracker):
+            dt = t_s - self.last_estimate.t_s
+            if 0.0 <= dt <= SHORT_HORIZON_S:
+                # between measurements: extrapolate the posterior (microseconds, not
+                # the IMM's mixing and two filter predictions); covariance held
+                return predict(self.last_estimate, t_s)
             return self.estimator.estimate(max(t_s, self.estimator.t_s))
         return predict(self.last_estimate, t_s)
 
