@@ -23,6 +23,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/guidance_suite.py
 	$(PY) benchmarks/companion_loop.py
+	$(PY) benchmarks/estimation.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
