@@ -49,6 +49,17 @@ def _gcs_set_mode_rtl(address) -> None:
         sock.sendto(msg.pack(gcs), address)
 
 
+async def engaged(after_s: float, **kw):
+    """Start the short engagement; return (task, harness) ``after_s`` into OFFBOARD."""
+    box = {}
+    task = asyncio.create_task(demo_engagement(
+        short_mission(), on_harness=lambda h: box.setdefault("h", h), **kw))
+    while "h" not in box or box["h"].autopilot.mode != "OFFBOARD":
+        await asyncio.sleep(0.05)
+    await asyncio.sleep(after_s)
+    return task, box["h"]
+
+
 def short_mission():
     return parse_mission_text(SHORT, "short.yaml")
 
@@ -137,13 +148,7 @@ def test_target_dropout_holds_then_resumes_and_intercepts():
 @pytest.mark.timeout(120)
 def test_heartbeat_loss_stops_commanding():
     async def go():
-        box = {}
-        task = asyncio.create_task(demo_engagement(
-            short_mission(), on_harness=lambda h: box.setdefault("h", h)))
-        while "h" not in box or box["h"].autopilot.mode != "OFFBOARD":
-            await asyncio.sleep(0.05)
-        await asyncio.sleep(2.0)
-        h = box["h"]
+        task, h = await engaged(2.0)
         h.close()  # the vehicle goes silent
         return await task
 
@@ -156,13 +161,7 @@ def test_heartbeat_loss_stops_commanding():
 @pytest.mark.timeout(120)
 def test_pilot_taking_over_is_never_fought():
     async def go():
-        box = {}
-        task = asyncio.create_task(demo_engagement(
-            short_mission(), on_harness=lambda h: box.setdefault("h", h)))
-        while "h" not in box or box["h"].autopilot.mode != "OFFBOARD":
-            await asyncio.sleep(0.05)
-        await asyncio.sleep(2.0)
-        h = box["h"]
+        task, h = await engaged(2.0)
         # a ground station (system 255) switches the vehicle to RTL over MAVLink
         _gcs_set_mode_rtl(h.vehicle_address)
         while h.autopilot.mode != "RTL":
@@ -182,15 +181,10 @@ def test_pilot_taking_over_is_never_fought():
 def test_stop_request_commands_hold():
     async def go():
         stop = asyncio.Event()
-        box = {}
-        task = asyncio.create_task(demo_engagement(
-            short_mission(), stop=stop, on_harness=lambda h: box.setdefault("h", h)))
-        while "h" not in box or box["h"].autopilot.mode != "OFFBOARD":
-            await asyncio.sleep(0.05)
-        await asyncio.sleep(1.0)
+        task, h = await engaged(1.0, stop=stop)
         stop.set()
         report, _ = await task
-        return report, box["h"].autopilot
+        return report, h.autopilot
 
     report, ap = run(go())
     assert report.outcome == "stopped_by_signal"
