@@ -251,7 +251,7 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
             nav.resync()  # the limiter restarts from measured velocity on (re)engage
         elif action.send == "guidance" and tel is not None and meas is not None:
             t_eng = sup.engagement_time(now)
-            est = nav.estimate_at(now)  # the tracker runs on the loop clock
+            est = nav.estimate_at(now, cheap=True)  # the tracker runs on the loop clock
             if est is None:  # every measurement so far was refused: keep still
                 vehicle.send_velocity_ned(np.zeros(3))
                 report.setpoints_sent += 1

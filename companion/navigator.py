@@ -70,13 +70,18 @@ class Navigator:
         self.last_estimate = self.estimator.update(t_s, p_enu_m, v)
         return True
 
-    def estimate_at(self, t_s: float) -> TargetEstimate | None:
-        """The target estimate predicted to ``t_s`` (None before any measurement)."""
+    def estimate_at(self, t_s: float, cheap: bool = False) -> TargetEstimate | None:
+        """The target estimate predicted to ``t_s`` (None before any measurement).
+
+        ``cheap`` (the daemon's hot path): within ``SHORT_HORIZON_S`` of the last
+        measurement, extrapolate the posterior with constant acceleration and hold its
+        covariance instead of running the IMM's prediction (which costs most of a
+        millisecond). The offline simulator uses the filter's full prediction."""
         if self.last_estimate is None:
             return None
         if isinstance(self.estimator, TargetTracker):
             dt = t_s - self.last_estimate.t_s
-            if 0.0 <= dt <= SHORT_HORIZON_S:
+            if cheap and 0.0 <= dt <= SHORT_HORIZON_S:
                 # between measurements: extrapolate the posterior (microseconds, not
                 # the IMM's mixing and two filter predictions); covariance held
                 return predict(self.last_estimate, t_s)

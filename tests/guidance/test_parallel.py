@@ -110,16 +110,15 @@ def test_sparse_measurements_and_a_dropout_still_intercept(mission_factory):
     run = simulate(sparse).vehicles[0]
     assert run.intercepted and exact.intercepted
     assert run.time_s == pytest.approx(exact.time_s, rel=0.05)
-    # the tracker predicts through the dropout: past the short extrapolation horizon
-    # after the last sample (4.8 s) its position uncertainty only grows, while before
-    # it changes once per 5 Hz sample and is held in between
+    # the tracker predicts through the dropout: its position uncertainty only grows
+    # there, while before it drops at every 5 Hz sample (a sawtooth)
     def trace(steps):
         return np.array([np.trace(s.target.P[:3, :3]) for s in steps])
 
-    gap = trace([s for s in run.steps if 4.8 + 0.26 < s.t_s < 9.95])
+    gap = trace([s for s in run.steps if 5.05 < s.t_s < 9.95])
     assert np.all(np.diff(gap) > 0) and gap[-1] > 5 * gap[0]
     before = trace([s for s in run.steps if 1.0 < s.t_s < 4.9])
-    assert 15 <= len(np.unique(before)) <= 21  # one value per sample, not per step
+    assert np.sum(np.diff(before) < 0) >= 15
 
 
 def test_predictive_option_aims_ahead_of_an_accelerating_target():
