@@ -61,6 +61,7 @@ from companion.protocol import COMPANION_COMPONENT_ID, DEFAULT_SYSTEM_ID, HEARTB
 from companion.vehicle_link import (
     LinkError,
     LinkTimeout,
+    Pulse,
     VehicleStatus,
     parse_udp_url,
     takeoff_tolerance_m,
@@ -161,7 +162,7 @@ class MavsdkVehicleLink:
         self._executor: ThreadPoolExecutor | None = None
         self._inflight: set[asyncio.Future[Any]] = set()
         self._subs: list[Callable[[], None]] = []
-        self._waiters: list[asyncio.Future[None]] = []
+        self._pulse = Pulse()
         self._telemetry: Telemetry | None = None
         self._action: Action | None = None
         self._offboard: Offboard | None = None
@@ -191,23 +192,6 @@ class MavsdkVehicleLink:
         if self._loop is None:
             raise LinkError("CLOSED", "now()", "call connect() first")
         return self._loop.time()
-
-    def _fire(self) -> None:
-        waiters, self._waiters = self._waiters, []
-        for w in waiters:
-            if not w.done():
-                w.set_result(None)
-
-    async def _wait_until(self, predicate: Callable[[], bool], timeout_s: float, origin: str,
-                          what: str) -> None:
-        try:
-            async with asyncio.timeout(max(0.0, timeout_s)):
-                while not predicate():
-                    fut = asyncio.get_running_loop().create_future()
-                    self._waiters.append(fut)
-                    await fut
-        except TimeoutError:
-            raise LinkTimeout(origin, f"no {what} within {timeout_s:.1f} s") from None
 
     async def _blocking(self, fn: Callable[[], Any], origin: str, timeout_s: float) -> Any:
         """Run a blocking MAVSDK call on our executor; map its error to LinkError."""
@@ -241,20 +225,20 @@ class MavsdkVehicleLink:
             return
         self._latest = VehicleTelemetry(arrival_s, p, v, None)
         self._telemetry_seq += 1
-        self._fire()
+        self._pulse.fire()
 
     def _on_flight_mode(self, mode: FlightMode, arrival_s: float) -> None:
         self._mode = _MODES.get(mode, mode.name)
         self._mode_raw = mode.name
-        self._fire()
+        self._pulse.fire()
 
     def _on_armed(self, armed: bool, arrival_s: float) -> None:
         self._armed = bool(armed)
-        self._fire()
+        self._pulse.fire()
 
     def _on_landed(self, state: LandedState, arrival_s: float) -> None:
         self._landed_state = _LANDED.get(state, "undefined")
-        self._fire()
+        self._pulse.fire()
 
     def _on_attitude(self, euler: Any, arrival_s: float) -> None:
         if math.isfinite(euler.yaw_deg):
@@ -262,7 +246,7 @@ class MavsdkVehicleLink:
 
     def _on_connected(self, connected: bool, arrival_s: float) -> None:
         self._connected = bool(connected)
-        self._fire()
+        self._pulse.fire()
 
     def _on_any_message(self, msg: Any, _user_data: Any = None) -> None:  # MAVSDK thread
         self._received += 1
@@ -307,10 +291,10 @@ class MavsdkVehicleLink:
                             f"{self.autopilot}")
         self._subscribe(system._system)  # the raw System the plugins are built on
         self._connected = await system.is_connected()
-        await self._wait_until(lambda: self._mode is not None, deadline - loop.time(),
+        await self._pulse.wait_until(lambda: self._mode is not None, deadline - loop.time(),
                                "connect()", "flight mode from the vehicle")
         with contextlib.suppress(LinkTimeout):  # best effort: a complete status on return
-            await self._wait_until(
+            await self._pulse.wait_until(
                 lambda: self._latest is not None and self._landed_state is not None,
                 min(CONNECT_SETTLE_S, deadline - loop.time()), "connect()", "state")
 
@@ -357,7 +341,7 @@ class MavsdkVehicleLink:
 
     async def wait_telemetry(self, timeout_s: float) -> VehicleTelemetry:
         seq = self._telemetry_seq
-        await self._wait_until(lambda: self._telemetry_seq != seq, timeout_s,
+        await self._pulse.wait_until(lambda: self._telemetry_seq != seq, timeout_s,
                                "wait_telemetry()", "position_velocity_ned")
         assert self._latest is not None
         return self._latest
@@ -368,14 +352,14 @@ class MavsdkVehicleLink:
         if self._armed:
             return
         await self._blocking(action.arm, "arm()", timeout_s)
-        await self._wait_until(lambda: self._armed, deadline - self._now(), "arm()",
+        await self._pulse.wait_until(lambda: self._armed, deadline - self._now(), "arm()",
                                "armed state")
 
     async def disarm(self, timeout_s: float) -> None:
         action = self._require(self._action, "disarm()")
         deadline = self._now() + timeout_s
         await self._blocking(action.disarm, "disarm()", timeout_s)
-        await self._wait_until(lambda: not self._armed, deadline - self._now(), "disarm()",
+        await self._pulse.wait_until(lambda: not self._armed, deadline - self._now(), "disarm()",
                                "disarmed state")
 
     async def takeoff(self, alt_m: float, timeout_s: float) -> None:
@@ -402,7 +386,7 @@ class MavsdkVehicleLink:
             return (t is not None and ground_down_m - float(t.p_ned_m[2]) >= goal
                     and abs(float(t.v_ned_m_s[2])) <= TAKEOFF_SETTLED_M_S)
 
-        await self._wait_until(high_enough, left(), "takeoff()", f"altitude {alt_m:.1f} m")
+        await self._pulse.wait_until(high_enough, left(), "takeoff()", f"altitude {alt_m:.1f} m")
 
     def send_velocity_ned(self, v_ned_m_s: Sequence[float] | np.ndarray,
                           yaw_rad: float | None = None) -> float:
@@ -433,7 +417,7 @@ class MavsdkVehicleLink:
                             "stream velocity setpoints before starting offboard")
         await self._blocking(offboard.start, "start_offboard()", timeout_s)
         self._offboard_started = True
-        await self._wait_until(lambda: self._mode == "offboard", deadline - self._now(),
+        await self._pulse.wait_until(lambda: self._mode == "offboard", deadline - self._now(),
                                "start_offboard()", "flight mode offboard")
 
     async def hold(self, timeout_s: float) -> None:
@@ -447,7 +431,7 @@ class MavsdkVehicleLink:
         elif self._mode != "hold":
             action = self._require(self._action, "hold()")
             await self._blocking(action.hold, "hold()", timeout_s)
-        await self._wait_until(lambda: self._mode == "hold", deadline - self._now(), "hold()",
+        await self._pulse.wait_until(lambda: self._mode == "hold", deadline - self._now(), "hold()",
                                "flight mode hold")
 
     async def land(self, timeout_s: float) -> None:
@@ -455,7 +439,7 @@ class MavsdkVehicleLink:
         deadline = self._now() + timeout_s
         await self._blocking(action.land, "land()", timeout_s)
         self._offboard_started = False
-        await self._wait_until(
+        await self._pulse.wait_until(
             lambda: self._mode == "land" or self._landed_state == "on_ground",
             deadline - self._now(), "land()", "flight mode land")
 
@@ -464,7 +448,7 @@ class MavsdkVehicleLink:
         deadline = self._now() + timeout_s
         await self._blocking(action.return_to_launch, "rtl()", timeout_s)
         self._offboard_started = False
-        await self._wait_until(lambda: self._mode == "rtl", deadline - self._now(), "rtl()",
+        await self._pulse.wait_until(lambda: self._mode == "rtl", deadline - self._now(), "rtl()",
                                "flight mode rtl")
 
     def statustext(self, text: str, severity: int = 6) -> None:
@@ -499,4 +483,4 @@ class MavsdkVehicleLink:
             self._mavsdk = None
         if self._executor is not None:
             self._executor.shutdown(wait=False, cancel_futures=True)
-        self._fire()
+        self._pulse.fire()

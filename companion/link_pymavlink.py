@@ -55,6 +55,7 @@ from companion.target_link import TargetSession
 from companion.vehicle_link import (
     LinkError,
     LinkTimeout,
+    Pulse,
     VehicleStatus,
     parse_udp_url,
     takeoff_tolerance_m,
@@ -221,29 +222,6 @@ class _UdpShell(asyncio.DatagramProtocol):
             self._tlog.close()
 
 
-class _Pulse:
-    """Wake every waiter whenever something changed; waits re-check their predicate."""
-
-    def __init__(self) -> None:
-        self._waiters: list[asyncio.Future[None]] = []
-
-    def fire(self) -> None:
-        waiters, self._waiters = self._waiters, []
-        for w in waiters:
-            if not w.done():
-                w.set_result(None)
-
-    async def wait_until(self, predicate: Callable[[], bool], timeout_s: float,
-                         origin: str, what: str) -> None:
-        try:
-            async with asyncio.timeout(max(0.0, timeout_s)):
-                while not predicate():
-                    fut = asyncio.get_running_loop().create_future()
-                    self._waiters.append(fut)
-                    await fut
-        except TimeoutError:
-            raise LinkTimeout(origin, f"no {what} within {timeout_s:.1f} s") from None
-
 
 class PymavlinkVehicleLink:
     """:class:`companion.vehicle_link.VehicleLink` over :class:`MavlinkSession`."""
@@ -268,7 +246,7 @@ class PymavlinkVehicleLink:
         self._expected_autopilot = expected_autopilot
         self._telemetry_rate_hz = telemetry_rate_hz
         self._ardupilot_hold = ardupilot_hold_mode
-        self._pulse = _Pulse()
+        self._pulse = Pulse()
         self._replies: dict[int, asyncio.Future[Event]] = {}
         self._telemetry_seq = 0
 
@@ -521,7 +499,7 @@ class PymavlinkTargetSource:
                                       now_s=now, system_id=system_id,
                                       component_id=component_id),
             url, self._on_event, tlog_path)
-        self._pulse = _Pulse()
+        self._pulse = Pulse()
         self._latest: TargetMeasurement | None = None
         self._seq = 0
         self._queues: list[asyncio.Queue[TargetMeasurement | None]] = []

@@ -23,8 +23,9 @@ Behaviour both backends share (mavlink-notes.md):
 
 from __future__ import annotations
 
+import asyncio
 import re
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
@@ -38,6 +39,7 @@ __all__ = [
     "BACKENDS",
     "LinkError",
     "LinkTimeout",
+    "Pulse",
     "TargetSource",
     "UdpUrl",
     "VehicleLink",
@@ -231,3 +233,30 @@ def create_target_source(link: LinkSpec, *, url: str | None = None,
     return PymavlinkTargetSource(url or link.target_url, origin=link.origin,
                                  target_system_id=link.target_system_id,
                                  system_id=system_id, tlog_path=tlog_path)
+
+
+class Pulse:
+    """Wake every waiter whenever something changed; waits re-check their predicate.
+
+    Shared by both backends: each calls :meth:`fire` when state changes and bounds
+    every wait with ``timeout_s`` (raising :class:`LinkTimeout`)."""
+
+    def __init__(self) -> None:
+        self._waiters: list[asyncio.Future[None]] = []
+
+    def fire(self) -> None:
+        waiters, self._waiters = self._waiters, []
+        for w in waiters:
+            if not w.done():
+                w.set_result(None)
+
+    async def wait_until(self, predicate: Callable[[], bool], timeout_s: float,
+                         origin: str, what: str) -> None:
+        try:
+            async with asyncio.timeout(max(0.0, timeout_s)):
+                while not predicate():
+                    fut = asyncio.get_running_loop().create_future()
+                    self._waiters.append(fut)
+                    await fut
+        except TimeoutError:
+            raise LinkTimeout(origin, f"no {what} within {timeout_s:.1f} s") from None
