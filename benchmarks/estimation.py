@@ -79,6 +79,7 @@ EXAMPLE1_NAME = "example1_case1"
 SIGMAS = (0.0, 0.5, 2.0, 5.0)  # position noise sigma, m; velocity sigma = sigma / 2 m/s
 RATES = (5.0, 20.0)  # measurement rate, Hz
 SEEDS = 2  # noise seeds per configuration with sigma > 0 (sigma = 0: one run)
+GOAL_SEEDS = 4  # at sigma = GOAL_SIGMA every engagement flies this many seeds
 CAP_FACTOR = 2.0  # max_time = min(mission max_time, CAP_FACTOR t* + CAP_PAD_S)
 CAP_PAD_S = 10.0
 GOAL_SIGMA = 2.0
@@ -192,9 +193,9 @@ def replay_imm(mission, n_steps: int) -> dict[str, Any]:
     ``n_steps`` of a run.
 
     :func:`simulate` does not expose its navigator, so the measurements are replayed
-    into a fresh one exactly as it feeds them (the latest sample at each step, when
-    new). The NEES here is the filter's posterior at each accepted measurement against
-    the truth at that time; the NEES of the steps (``estimation``) is that of the
+    into a fresh one exactly as it feeds them (every sample taken since the last step).
+    The NEES here is the filter's posterior at each accepted measurement against the
+    truth at that time; the NEES of the steps (``estimation``) is that of the
     estimate guidance used, which the navigator extrapolates between measurements."""
     nav = Navigator(nav_params(mission.vehicles[0], mission.sample_time_s, "parallel"),
                     make_estimator(mission.target.measurement, exact=True, kind="imm"))
@@ -204,9 +205,10 @@ def replay_imm(mission, n_steps: int) -> dict[str, Any]:
     last = -1
     nees: list[float] = []
     for k in range(n_steps):
-        sample = sensor.latest(k * Ts)
-        if sample is not None and sample.n != last:
-            last = sample.n
+        n_now = sensor.index_at(k * Ts)
+        samples = [m for n in range(last + 1, n_now + 1) if (m := sensor.measure(n)) is not None]
+        last = max(last, n_now)
+        for sample in samples:
             if nav.measure(sample.t_s, sample.p_enu_m, sample.v_enu_m_s,
                            sample.position_cov_diag_m2):
                 est = nav.last_estimate
@@ -323,6 +325,7 @@ def agg_estimation(results: list[dict[str, Any]], est: str) -> dict[str, Any]:
         counters = [r["counters"] for r in replays]
         tot = {k: sum(c[k] for c in counters) for k in counters[0]}
         seen = tot["updates"] + tot["gated"]
+        out["faded_fraction"] = tot.get("faded", 0) / seen if seen else None
         n_post = sum(r["nees_n"] for r in replays)
         out["tracker"] = tot
         out["gated_fraction"] = tot["gated"] / seen if seen else None
@@ -457,7 +460,8 @@ def render(report: dict[str, Any]) -> str:
              "measurements the navigator extrapolates the last posterior and holds its "
              "covariance). From a replay of the run's measurements into a fresh IMM: "
              "posterior NEES = the filter's own, at each accepted measurement; gated = share "
-             "of measurements the chi-square gate refused; reinits = track "
+             "of measurements the chi-square gate refused; faded = share fused as a manoeuvre "
+             "(prior inflated, see estimation/tracker.py); reinits = track "
              "re-initialisations (after 10 gated in a row).")
     L.append("")
     for sub, title in (("suite", "Guidance-suite subset"), (EXAMPLE1_NAME, "Example 1 case 1")):
@@ -466,8 +470,8 @@ def render(report: dict[str, Any]) -> str:
         L.append("| sigma (m) | rate (Hz) | runs | RMSE p raw | RMSE p cv | RMSE p imm | "
                  "RMSE v raw | RMSE v cv | RMSE v imm | NEES cv | NEES imm | "
                  f"imm NEES > {NEES_95:.1f} | imm posterior NEES | posterior > {NEES_95:.1f} | "
-                 "imm gated | imm reinits/run |")
-        L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+                 "imm gated | imm faded | imm reinits/run |")
+        L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for cell in agg[sub]:
             e = cell["estimation"]
             L.append(
@@ -479,6 +483,7 @@ def render(report: dict[str, Any]) -> str:
                 + f"{_f(e['imm'].get('posterior_nees_mean'), '.1f')} | "
                 + f"{_f(e['imm'].get('posterior_nees_above_chi2_95'), '.0%')} | "
                 + f"{_f(e['imm'].get('gated_fraction'), '.0%')} | "
+                + f"{_f(e['imm'].get('faded_fraction'), '.0%')} | "
                 + f"{_f(e['imm'].get('reinits_per_run'), '.1f')} |")
         L.append("")
     L.append("### Suite subset by target kind (both rates pooled)")
@@ -598,6 +603,8 @@ def main(argv: list[str] | None = None) -> int:
             for rate in RATES:
                 if sigma == 0.0:
                     seeds = [0]
+                elif sigma == GOAL_SIGMA and not paper:  # the goal cells: more runs
+                    seeds = list(range(1, max(GOAL_SEEDS, args.seeds) + 1))
                 elif paper or args.all_seeds:
                     seeds = seeds_pos
                 else:  # one seed per base engagement, shared with its -lim twin

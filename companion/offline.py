@@ -167,13 +167,14 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
         v_G = (p_G[k + 1] - p_G[k]) / Ts
         dt = min(Ts, mission.max_time_s - t)
         n_flown = k + 1
-        sample = sensor.latest(t)  # None while the target is in a dropout
-        fresh = sample is not None and sample.n != last_sample
-        if fresh:
-            last_sample = sample.n
+        # every sample taken since the last step, in order (None inside a dropout)
+        n_now = sensor.index_at(t)
+        samples = [m for n in range(last_sample + 1, n_now + 1)
+                   if (m := sensor.measure(n)) is not None]
+        last_sample = max(last_sample, n_now)
         for i in active:
             run, state, nav = runs[i], states[i], navigators[i]
-            if fresh:
+            for sample in samples:
                 nav.measure(sample.t_s, sample.p_enu_m, sample.v_enu_m_s,
                             sample.position_cov_diag_m2)
             estimate = nav.estimate_at(t)

@@ -62,6 +62,20 @@ accepted); without it ``position_sigma_m ** 2`` is used on each axis, and
   ``counters["gated"]`` and reported by the returned :class:`UpdateOutcome`. After
   ``max_consecutive_gated`` rejections in a row the track is taken as lost and that
   measurement re-initialises it (``"reinitialised"``).
+* **Manoeuvres** (departure from plain gating). A target that manoeuvres harder than
+  both models allow produces gated measurements *in a row* that lie along a path, not
+  wild points that jump about. After ``manoeuvre_run`` consecutive gated measurements,
+  each within reach of the one before (``_coherent``: displacement within the noise plus
+  twice the estimated speed times the interval), the tracker is in a manoeuvre: each
+  measurement above the gate is fused with the prior covariance inflated by the
+  smallest fading factor ``lambda >= 1`` that brings its NIS down to the gate (the
+  fading-memory / strong-tracking idea: trust the model less while it is wrong), as
+  long as ``lambda <= FADE_MAX``; a jump that would need more (another object, a
+  spoofed source) stays gated and, repeated, re-initialises the track. The state
+  ends at the first measurement inside the gate. Counted in ``counters["faded"]``
+  and reported as ``"faded"`` (accepted). ``lambda`` is found exactly from the
+  generalised eigenvalues of ``(H P H^T, R)``:
+  ``NIS(lambda) = sum_i (V^T y)_i^2 / (lambda w_i + 1)``, decreasing in ``lambda``.
 * **Invalid data.** A NaN/inf time, position, velocity or covariance, a wrong shape or
   a non-positive-definite covariance never reaches the state: counted as
   ``invalid``. A measurement older than the filter's time is counted as
@@ -105,7 +119,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import IMMEstimator, KalmanFilter
-from scipy.linalg import block_diag, logm
+from scipy.linalg import block_diag, eigh, logm
 from scipy.stats import chi2
 
 from estimation.target_estimate import TargetEstimate
@@ -113,7 +127,8 @@ from estimation.target_estimate import TargetEstimate
 MODELS = ("cv", "ca", "imm")
 IMM_MODES = ("cv", "ca")  # index of mode_prob / mode_transition rows and columns
 ACCEL_PSD_DEFAULT = {"cv": 1.0, "ca": 1.0, "imm": 0.05}  # [m^2/s^3]; unused by "ca"
-MIN_SIGMA = 1e-3  # [m], [m/s]: floor of the default measurement sigmas
+MIN_SIGMA = 0.05  # [m], [m/s]: floor of the default measurement sigmas (RTK-grade)
+FADE_MAX = 1e4  # largest fading factor a manoeuvre may apply to the prior covariance
 CV_ACCEL_HOLD_VAR = 1e-8  # [(m/s^2)^2]: variance of the held-at-zero CV acceleration
 MODE_PROB_FLOOR = 1e-12  # keeps every cbar_j > 0 (filterpy divides by it when mixing)
 _I3 = np.eye(3)
@@ -127,8 +142,9 @@ VARPI_VAR_CAP = math.pi**2 / 3.0
 class UpdateOutcome:
     """What :meth:`TargetTracker.update` did with one measurement.
 
-    ``status`` is one of ``"initialised"``, ``"accepted"``, ``"reinitialised"``
-    (``accepted`` is True for these three), ``"gated"``, ``"invalid"``,
+    ``status`` is one of ``"initialised"``, ``"accepted"``, ``"faded"`` (a manoeuvre:
+    fused with an inflated prior), ``"reinitialised"`` (``accepted`` is True for these
+    four), ``"gated"``, ``"invalid"``,
     ``"out_of_order"``. ``nis`` is the normalised innovation squared against the
     threshold ``gate`` (both None when no innovation was formed).
     """
@@ -208,6 +224,37 @@ def _as_vec3(v: object, what: str) -> np.ndarray:
     return v
 
 
+def _fading_factor(A: np.ndarray, R: np.ndarray, y: np.ndarray, gate: float) -> float:
+    """Smallest ``lambda >= 1`` with ``y^T (lambda A + R)^-1 y <= gate`` (``inf`` if none).
+
+    With the generalised eigenpairs ``A V = R V diag(w)``, ``V^T R V = I``:
+    ``(lambda A + R)^-1 = V diag(1 / (lambda w + 1)) V^T``, so the NIS is the scalar
+    ``sum_i c_i^2 / (lambda w_i + 1)`` with ``c = V^T y``, solved by bisection in
+    ``log lambda``."""
+    try:
+        w, V = eigh(A, R)
+    except (np.linalg.LinAlgError, ValueError):
+        return math.inf
+    c2 = (V.T @ y) ** 2
+    w = np.maximum(w, 0.0)
+
+    def nis(lam: float) -> float:
+        return float(np.sum(c2 / (lam * w + 1.0)))
+
+    if nis(1.0) <= gate:
+        return 1.0
+    if nis(FADE_MAX) > gate:
+        return math.inf
+    lo, hi = 0.0, math.log(FADE_MAX)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if nis(math.exp(mid)) > gate:
+            lo = mid
+        else:
+            hi = mid
+    return math.exp(hi)
+
+
 def _floored(mode_prob: np.ndarray) -> np.ndarray:
     p = np.maximum(np.asarray(mode_prob, dtype=float), MODE_PROB_FLOOR)
     return p / p.sum()
@@ -273,6 +320,8 @@ class TargetTracker:
     gate_prob : chi-square gate probability (NIS threshold ``chi2.ppf(gate_prob,
         dim_z)``); ``None`` disables gating.
     max_consecutive_gated : this many gated measurements in a row re-initialise.
+    manoeuvre_run : this many gated measurements in a row start a manoeuvre (fused
+        with a fading factor, see the module notes); ``None`` never fades.
     reinit_gap_s : after a gap longer than this since the last accepted measurement the
         next one re-initialises the track (``None``: never).
     init_velocity_sigma_m_s, init_accel_sigma_m_s2 : prior sigmas at initialisation
@@ -302,6 +351,7 @@ class TargetTracker:
         velocity_sigma_m_s: float = 0.5,
         gate_prob: float | None = 0.9997,
         max_consecutive_gated: int = 10,
+        manoeuvre_run: int | None = 3,
         reinit_gap_s: float | None = 10.0,
         init_velocity_sigma_m_s: float = 20.0,
         init_accel_sigma_m_s2: float = 3.0,
@@ -338,6 +388,9 @@ class TargetTracker:
         self._R_v_default = max(self.velocity_sigma_m_s, MIN_SIGMA) ** 2 * _I3
         self.gate_prob = gate_prob
         self.max_consecutive_gated = int(max_consecutive_gated)
+        if manoeuvre_run is not None and manoeuvre_run < 1:
+            raise ValueError("manoeuvre_run must be >= 1 or None")
+        self.manoeuvre_run = manoeuvre_run
         self.reinit_gap_s = reinit_gap_s
         self.init_velocity_sigma_m_s = float(init_velocity_sigma_m_s)
         self.init_accel_sigma_m_s2 = float(init_accel_sigma_m_s2)
@@ -362,7 +415,11 @@ class TargetTracker:
         self._t: float | None = None
         self._t_last_update: float | None = None
         self._n_gated_run = 0
-        self.counters = {"updates": 0, "gated": 0, "invalid": 0, "out_of_order": 0,
+        self._coherent_run = 0  # gated measurements in a row, each coherent with the last
+        self._in_manoeuvre = False
+        self._quiet_run = 0  # measurements inside the gate in a row (manoeuvre hysteresis)
+        self._last_z: tuple[float, np.ndarray, float] | None = None  # (t, p, tr R_p)
+        self.counters = {"updates": 0, "gated": 0, "faded": 0, "invalid": 0, "out_of_order": 0,
                          "reinits": 0, "predictions": 0}
 
     @classmethod
@@ -552,7 +609,27 @@ class TargetTracker:
         S = H @ P @ H.T + R
         nis = float(y @ np.linalg.solve(S, y))
         gate = self._gates.get(len(z))
+        fade = 1.0
+        coherent = self._coherent(t_s, p, Rp, x, P)
+        self._last_z = (t_s, p, float(np.trace(Rp)))
         if gate is not None and not nis <= gate:
+            # the chain must start at the track (an accepted measurement) and stay
+            # unbroken: a jump away from the track never starts a manoeuvre
+            chained = coherent and (self._coherent_run > 0 or self._n_gated_run == 0)
+            self._coherent_run = self._coherent_run + 1 if chained else 0
+            coherent = chained
+        if gate is not None and not nis <= gate and self._manoeuvring(coherent):
+            fade = _fading_factor(H @ P @ H.T, R, y, gate)
+        if gate is not None and not nis <= gate and fade > FADE_MAX:
+            fade = 1.0
+            self._in_manoeuvre = False
+        elif fade > 1.0:
+            self._in_manoeuvre = True
+            for f in self._filters():
+                f.P = fade * f.P
+            if self.model == "imm":
+                self.kf._compute_state_estimate()
+        if gate is not None and not nis <= gate and fade == 1.0:
             self._n_gated_run += 1
             if self._n_gated_run >= self.max_consecutive_gated:
                 self._initialise(t_s, p, v, Rp, Rv)
@@ -583,7 +660,41 @@ class TargetTracker:
         self._n_gated_run = 0
         self._t_last_update = t_s
         self.counters["updates"] += 1
+        if fade > 1.0:
+            self._quiet_run = 0
+            self.counters["faded"] += 1
+            return UpdateOutcome(True, "faded", nis, gate, f"fading factor {fade:.3g}")
+        self._coherent_run = 0
+        self._quiet_run += 1
+        if self._quiet_run >= (self.manoeuvre_run or 1):  # hysteresis: calm again
+            self._in_manoeuvre = False
         return UpdateOutcome(True, "accepted", nis, gate)
+
+    def _manoeuvring(self, coherent: bool) -> bool:
+        """True when a measurement above the gate is to be faded in, not refused: it
+        continues a run of ``manoeuvre_run`` gated measurements each coherent with the
+        one before (:meth:`_coherent`), or a manoeuvre already under way."""
+        if self.manoeuvre_run is None or not coherent:
+            return False
+        return self._in_manoeuvre or self._coherent_run >= self.manoeuvre_run
+
+    def _coherent(self, t_s: float, p: np.ndarray, Rp: np.ndarray, x: np.ndarray,
+                  P: np.ndarray) -> bool:
+        """Could the target have moved from the previous measurement to ``p``?
+
+        A manoeuvre moves the measurements along a path; wild points jump about. The
+        displacement ``|p - p_prev|`` must be within the two measurements' noise
+        (3 sigma of ``tr R_prev + tr R``) plus what twice the estimated speed (and 3
+        sigma of it, and 1 m/s) covers in the interval."""
+        if self._last_z is None:
+            return False
+        t0, p0, trR0 = self._last_z
+        dt = max(t_s - t0, 0.0)
+        speed = float(np.linalg.norm(x[3:6]))
+        speed_sigma = math.sqrt(max(float(np.trace(P[3:6, 3:6])), 0.0))
+        allowed = (3.0 * math.sqrt(trR0 + float(np.trace(Rp)))
+                   + (2.0 * speed + 3.0 * speed_sigma + 1.0) * dt)
+        return float(np.linalg.norm(p - p0)) <= allowed
 
     def _initialise(self, t_s: float, p: np.ndarray, v: np.ndarray | None,
                     Rp: np.ndarray, Rv: np.ndarray | None) -> None:
@@ -605,6 +716,9 @@ class TargetTracker:
         self._t = t_s
         self._t_last_update = t_s
         self._n_gated_run = 0
+        self._coherent_run = 0
+        self._in_manoeuvre = False
+        self._last_z = (t_s, p, float(np.trace(Rp)))
         self.counters["updates"] += 1
 
     @staticmethod

@@ -302,6 +302,68 @@ def test_a_lost_track_is_reinitialised_after_consecutive_gating():
     assert np.linalg.norm(tr.estimate().p_m - (jump + v * 0.7)) < 3.0
 
 
+
+def _dithering_track(n: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's Example 1 target (speed 6.49 m/s, elevation pi/3 - k pi/60 +
+    (k pi/120)^2 per 0.1 s step): times, positions, velocities. By 30 s it loops at
+    3.6 rad/s, accelerating at ~23 m/s^2: far outside both of the IMM's models."""
+    t = np.arange(n) * dt
+    k = t / 0.1
+    mu = math.pi / 3 - k * math.pi / 60 + (k * math.pi / 120) ** 2
+    varpi = -math.pi / 7 + k * (math.pi / 110 - math.pi / 78)
+    v = 6.49 * np.stack([np.cos(mu) * np.cos(varpi), np.cos(mu) * np.sin(varpi),
+                         np.sin(mu)], axis=1)
+    p = np.concatenate([np.zeros((1, 3)), np.cumsum(v[:-1] * dt, axis=0)])
+    return t, p, v
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.5])
+def test_a_hard_manoeuvre_is_faded_in_not_gated(sigma):
+    """Measurements of a target manoeuvring beyond the models arrive in a row and along
+    a path: after ``manoeuvre_run`` of them the tracker fuses them with an inflated
+    prior instead of refusing them and re-initialising over and over."""
+    rng = np.random.default_rng(31)
+    t, p, v = _dithering_track(600, 0.05)  # 30 s at 20 Hz
+    z_p = p + sigma * rng.normal(size=p.shape)
+    z_v = v + 0.5 * sigma * rng.normal(size=v.shape)
+    results = {}
+    for run in (3, None):
+        tr = TargetTracker(position_sigma_m=sigma, velocity_sigma_m_s=sigma / 2,
+                           manoeuvre_run=run)
+        err = []
+        for k in range(len(t)):
+            tr.update(t[k], z_p[k], z_v[k])
+            err.append(np.linalg.norm(tr.estimate().p_m - p[k]))
+        results[run] = (dict(tr.counters), np.array(err))
+    counters, err = results[3]
+    seen = counters["updates"] + counters["gated"]
+    assert counters["faded"] > 0.05 * seen, counters  # the manoeuvre was recognised
+    assert counters["gated"] < 0.1 * seen, counters
+    assert counters["reinits"] == 0, counters
+    assert np.max(err[20:]) < max(1.0, 4 * sigma), np.max(err[20:])
+    plain, plain_err = results[None]  # plain gating: refused, re-initialised repeatedly
+    assert plain["reinits"] >= 3 and plain["gated"] > 2 * counters["gated"], plain
+
+
+def test_a_burst_of_wild_points_is_not_taken_for_a_manoeuvre():
+    """Three or more outliers in a row that jump about (here 40-80 m in random
+    directions) stay gated: they do not lie along any path the target could fly."""
+    tr, v = _converged("imm", n=100)
+    rng = np.random.default_rng(8)
+    t0 = tr.t_s
+    statuses = []
+    for j in range(1, 6):
+        d = rng.normal(size=3)
+        d *= rng.uniform(40.0, 80.0) / np.linalg.norm(d)
+        t = t0 + 0.1 * j
+        statuses.append(tr.update(t, v * t + d).status)
+    assert statuses == ["gated"] * 5, statuses
+    assert tr.counters["faded"] == 0
+    # and the track is still good: the next true measurement is accepted
+    t = t0 + 0.6
+    assert tr.update(t, v * t).status == "accepted"
+
+
 # ---------------------------------------------------------------------- dropouts
 
 
@@ -501,6 +563,6 @@ def test_counters_and_from_measurement_spec():
     for k in range(5):
         assert tr.update(0.1 * k, [k * 1.0, 0.0, 0.0]).accepted
     assert tr.estimate().p_m == pytest.approx([4.0, 0.0, 0.0], abs=1e-4)
-    assert set(tr.counters) == {"updates", "gated", "invalid", "out_of_order", "reinits",
+    assert set(tr.counters) == {"updates", "gated", "faded", "invalid", "out_of_order", "reinits",
                                 "predictions"}
     assert (tr.counters["updates"], tr.counters["predictions"]) == (5, 4)
