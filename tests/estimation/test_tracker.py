@@ -341,7 +341,7 @@ def test_a_hard_manoeuvre_is_faded_in_not_gated(sigma):
     assert counters["gated"] < 0.1 * seen, counters
     assert counters["reinits"] == 0, counters
     assert np.max(err[20:]) < max(1.0, 4 * sigma), np.max(err[20:])
-    plain, plain_err = results[None]  # plain gating: refused, re-initialised repeatedly
+    plain = results[None][0]  # plain gating: refused, re-initialised repeatedly
     assert plain["reinits"] >= 3 and plain["gated"] > 2 * counters["gated"], plain
 
 
