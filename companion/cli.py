@@ -59,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--law", choices=LAWS, help="override every vehicle's guidance.law")
     s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     s.add_argument("--plot", type=Path, metavar="PNG", help="write a 3-D figure of the paths")
+    s.add_argument("--plot-cells", action="store_true",
+                   help="with --plot: also draw the occupied cells of the map")
     s.add_argument("--log", type=Path, metavar="FILE", help="write a CSV row per step and vehicle")
 
     c = sub.add_parser("compare", help="run the mission once per law")
@@ -160,11 +162,22 @@ def _load(path: Path) -> Mission:
         raise BadInput([str(p) for p in exc.problems]) from None
 
 
-def _run(mission: Mission, law: str | None) -> SimulationResult:
+def _run(mission: Mission, law: str | None, occupancy=None) -> SimulationResult:
     try:
-        return simulate(mission, law=law)
+        return simulate(mission, law=law, occupancy=occupancy)
     except MissionInputError as exc:
         raise BadInput([f"{mission.source or mission.name}: {exc}"]) from None
+
+
+def _occupancy(mission: Mission):
+    """The mission's occupied-cell map, built once per command (None without one)."""
+    from companion.world import occupancy_for
+
+    try:
+        return occupancy_for(mission)
+    except (OSError, ValueError) as exc:
+        key = "map.file" if mission.map is not None and mission.map.file else "obstacles"
+        raise BadInput([f"{mission.source or mission.name}: {key}: {exc}"]) from None
 
 
 def _fmt(x: float | None, spec: str = ".2f") -> str:
@@ -184,11 +197,12 @@ def _table(rows: list[tuple[str, SimulationResult]], out: TextIO) -> None:
                   f"{_fmt(ratio, '.3f'):>8}", file=out)
 
 
-def _write_plot(results: dict[str, SimulationResult], path: Path, title: str) -> None:
+def _write_plot(results: dict[str, SimulationResult], path: Path, title: str,
+                cells: bool = False) -> None:
     from companion.plot import plot_results  # matplotlib only when asked for
 
     try:
-        plot_results(results, path, title)
+        plot_results(results, path, title, cells=cells)
     except OSError as exc:
         raise BadInput([f"{path}: cannot write plot: {exc.strerror}"]) from None
 
@@ -201,7 +215,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     mission = _load(args.mission)
-    result = _run(mission, args.law)
+    result = _run(mission, args.law, _occupancy(mission))
     human = sys.stderr if args.json else sys.stdout
     _table([(result.law, result)], human)
     if args.log:
@@ -212,7 +226,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise BadInput([f"{args.log}: cannot write log: {exc.strerror}"]) from None
     if args.plot:
-        _write_plot({result.law: result}, args.plot, f"{mission.name}: {result.law}")
+        _write_plot({result.law: result}, args.plot, f"{mission.name}: {result.law}",
+                    cells=args.plot_cells)
     if args.json:
         print(json.dumps(result.summary()))
     return EXIT_OK
@@ -220,7 +235,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     mission = _load(args.mission)
-    results = {law: _run(mission, law) for law in args.laws}
+    occ = _occupancy(mission)
+    results = {law: _run(mission, law, occ) for law in args.laws}
     human = sys.stderr if args.json else sys.stdout
     _table(list(results.items()), human)
     if args.plot:

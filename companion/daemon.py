@@ -26,6 +26,7 @@ from companion.navigator import Navigator, make_estimator
 from companion.run_log import JsonlLog
 from companion.supervisor import HOLD, OFFBOARD, Inputs, Supervisor
 from companion.vehicle_link import LinkTimeout
+from companion.world import guard_for, occupancy_for, stop_time_s
 from guidance.frames import enu_to_ned, ned_to_enu
 from guidance.intercept import step_approach
 from guidance.oracle import oracle_time_piecewise
@@ -68,6 +69,22 @@ class RunReport:
     target_positions_enu: list[np.ndarray] = field(default_factory=list)
     intercept_point_enu: np.ndarray | None = None
     log_path: Path | None = None
+    occupancy: Any = None  # the mission's occupied-cell map (obstacles.occupancy)
+    radius_m: float = 0.5  # vehicle body radius, for contacts and clearance
+    collisions: int = 0  # contacts of the measured track with occupied cells
+    min_clearance_m: float | None = None
+    guard_actions: dict[str, int] = field(default_factory=dict)
+
+    def track(self, p_prev: np.ndarray | None, p: np.ndarray) -> None:
+        """Contacts and clearance of the measured track (the body, no margin)."""
+        occ = self.occupancy
+        if occ is None:
+            return
+        # cli.md: steps whose swept volume touched an occupied cell
+        self.collisions += occ.sweep_hits(p if p_prev is None else p_prev, p, self.radius_m)
+        c = round(max(occ.clearance_m(p) - self.radius_m, 0.0), 6)
+        if self.min_clearance_m is None or c < self.min_clearance_m:
+            self.min_clearance_m = c
 
     def summary(self) -> dict:
         lat = np.array(self.latencies_ms) if self.latencies_ms else None
@@ -89,8 +106,8 @@ class RunReport:
                 "oracle_time_s": None if self.oracle_time_s is None
                 else round(self.oracle_time_s, 6),
                 "path_length_m": round(self.path_length_m, 6),
-                "collisions": 0,
-                "min_clearance_m": None,
+                "collisions": self.collisions,
+                "min_clearance_m": self.min_clearance_m,
             }],
             "link": {
                 "setpoints_sent": self.setpoints_sent,
@@ -135,9 +152,15 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     mission = cfg.mission
     spec = mission.vehicles[cfg.vehicle_index]
     period = 1.0 / cfg.rate_hz
-    nav = Navigator(nav_params(spec, period),
+    occ = occupancy_for(mission)
+    # a real autopilot lags its setpoints: guard the lag fan, and leave room to stop for
+    # the vehicle's lag plus two loop periods (telemetry age and command latency)
+    guard = guard_for(mission, spec, occ, lagged=True,
+                      stop_time=stop_time_s(spec) + 2.0 * period)
+    nav = Navigator(nav_params(spec, period, guard=guard),
                     make_estimator(mission.target.measurement, exact=False))
     report = RunReport(mission, nav.params.law.name, spec.name)
+    report.occupancy, report.radius_m = occ, spec.radius_m
     log = None
     tlog = None
     if cfg.log_dir is not None:
@@ -259,8 +282,14 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
                 continue
             p_V = ned_to_enu(tel.p_ned_m) + (now - tel.arrival_s) * ned_to_enu(tel.v_ned_m_s)
             flight = nav.commanded_flight or nav.flight_from_velocity(ned_to_enu(tel.v_ned_m_s))
-            step = nav.step(k, t_eng, p_V, flight, est)
+            step = nav.step(k, t_eng, p_V, flight, est, ned_to_enu(tel.v_ned_m_s))
             k += 1
+            if step.guard_action != "none":
+                report.guard_actions[step.guard_action] = (
+                    report.guard_actions.get(step.guard_action, 0) + 1)
+                if step.guard_action in ("brake", "trapped", "escape") and (
+                        report.guard_actions[step.guard_action] == 1):
+                    event(f"obstacle guard: {step.guard_action}", 4)
             sent_at = vehicle.send_velocity_ned(enu_to_ned(step.v_setpoint))
             sent_at = loop.time() if sent_at is None else sent_at
             report.setpoints_sent += 1
@@ -280,6 +309,7 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
                 report.miss_distance_m = min(report.miss_distance_m, float(np.linalg.norm(rel)))
             if prev_p is not None:
                 report.path_length_m += float(np.linalg.norm(p_V - prev_p))
+            report.track(prev_p, p_V)
             prev_rel, prev_t, prev_p = rel, t_eng, p_V
             report.positions_enu.append(p_V)
             report.target_positions_enu.append(est.p_m)
@@ -293,7 +323,7 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
                     "limited": [step.limited.speed, step.limited.M1, step.limited.M2],
                     "law_mode": step.law_mode, "latency_ms": report.latencies_ms[-1],
                     "target_P_diag": None if est.P is None else np.diag(est.P),
-                    "C_LOS": step.C_LOS, "gated": nav.gated,
+                    "C_LOS": step.C_LOS, "gated": nav.gated, "guard": step.guard_action,
                 }, now)
         if action.request_mode and (mode_task is None or mode_task.done()):
             mode_task = asyncio.create_task(request_mode(action.request_mode))

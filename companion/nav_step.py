@@ -1,4 +1,4 @@
-"""One navigation step: estimate -> guidance -> limits -> (collision guard) -> setpoint.
+"""One navigation step: estimate -> guidance -> limits -> collision guard -> setpoint.
 
 :func:`nav_step` is pure and synchronous. The offline simulator and the asyncio daemon
 both call it; only what feeds it differs. It returns a frozen :class:`NavStep` with the
@@ -20,6 +20,7 @@ from guidance.frames import M_IL, los_angles
 from guidance.law import Engagement, GuidanceLaw
 from guidance.limits import FlightState, LimitFlags, RateLimits, apply_limits
 from guidance.parallel import ParallelNavigation
+from obstacles.avoidance import Guard
 
 _ZERO3 = np.zeros((3, 3))
 
@@ -32,6 +33,7 @@ class NavParams:
     limits: RateLimits
     speed_m_s: float  # physical commanded speed |v_V|
     Ts: float  # s
+    guard: Guard | None = None  # the collision guard (obstacles / map), None: no map
 
 
 @dataclass(frozen=True)
@@ -55,6 +57,7 @@ class NavStep:
     xi_L_dot: float  # rad/s
     vartheta_L_dot: float  # rad/s
     C_LOS: np.ndarray | None = None  # 2x2 covariance of (xi_L, vartheta_L), eqs 39-48 corrected
+    guard_action: str = "none"  # obstacles.avoidance ACTIONS, "none" without a map
 
 
 def build_law(spec: GuidanceSpec, negative_speed: bool = False) -> GuidanceLaw:
@@ -76,7 +79,8 @@ def build_law(spec: GuidanceSpec, negative_speed: bool = False) -> GuidanceLaw:
     raise ValueError(f"unknown guidance law {spec.law!r}")
 
 
-def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None) -> NavParams:
+def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None,
+               guard: Guard | None = None) -> NavParams:
     """Parameters of the step for a mission vehicle; ``law`` overrides its own."""
     spec = vehicle.guidance if law is None else GuidanceSpec(
         law=law,
@@ -92,6 +96,7 @@ def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None) -> NavPa
         limits=vehicle.limits,
         speed_m_s=vehicle.physical_speed_m_s,
         Ts=Ts,
+        guard=guard,
     )
 
 
@@ -102,8 +107,15 @@ def nav_step(
     flight: FlightState,
     target: TargetEstimate,
     params: NavParams,
+    v_flown: np.ndarray | None = None,
 ) -> NavStep:
-    """Compute the next velocity setpoint for one vehicle."""
+    """Compute the next velocity setpoint for one vehicle.
+
+    ``flight`` is the last setpoint's flight state (the limiter's reference);
+    ``v_flown`` the vehicle's actual velocity where it lags the setpoint (the guard's
+    lag fan), default ``flight.velocity``. The collision guard, when the mission has a
+    map, is the last stage: no setpoint whose swept step touches an occupied cell
+    leaves this function (guidance-math §13)."""
     v_V = flight.velocity
     eng = Engagement(
         p_V=p_V, v_V=v_V, p_G=target.p_m, v_G=target.v_m_s, a_G=target.a_m_s2,
@@ -111,6 +123,11 @@ def nav_step(
     )
     cmd = params.law.command(eng)
     new_flight, flags = apply_limits(flight, cmd.v_cmd, params.limits, params.Ts)
+    guard_action = "none"
+    if params.guard is not None:
+        decision = params.guard.step(p_V, v_V if v_flown is None else v_flown, flight,
+                                     new_flight, params.limits, params.Ts, target.p_m)
+        new_flight, guard_action = decision.flight, decision.action
     v_sp = new_flight.velocity
 
     r = target.p_m - p_V
@@ -135,4 +152,5 @@ def nav_step(
         law=params.law.name, law_mode=cmd.mode, feasible=cmd.feasible,
         v_cmd=cmd.v_cmd, v_setpoint=v_sp, flight=new_flight, limited=flags,
         rho_dot=rho_dot, xi_L_dot=xi_dot, vartheta_L_dot=th_dot, C_LOS=C_LOS,
+        guard_action=guard_action,
     )

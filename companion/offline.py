@@ -16,6 +16,7 @@ import numpy as np
 from companion.mission_model import Mission, VehicleSpec
 from companion.nav_step import NavStep, nav_params
 from companion.navigator import Navigator, make_estimator
+from companion.world import guard_for, occupancy_for
 from guidance.frames import los_angles
 from guidance.intercept import step_approach
 from guidance.oracle import oracle_time_piecewise
@@ -50,6 +51,7 @@ class VehicleRun:
     intercept_point_m: np.ndarray | None = None
     infeasible_steps: int = 0
     steps: list[NavStep] = field(default_factory=list)
+    guard_actions: dict[str, int] = field(default_factory=dict)
     positions_m: list[np.ndarray] = field(default_factory=list)  # true, ENU, one per step + 1
 
     def summary(self) -> dict:
@@ -92,10 +94,6 @@ class SimulationResult:
 
 def check_supported(mission: Mission) -> None:
     """Refuse keys whose behaviour is not implemented yet rather than ignore them."""
-    if mission.obstacles:
-        raise UnsupportedFeature("obstacles", "obstacle avoidance is not implemented yet")
-    if mission.map is not None:
-        raise UnsupportedFeature("map", "occupied-cell maps are not implemented yet")
     if mission.arrival != "independent":
         raise UnsupportedFeature("arrival", "synchronous arrival is not implemented yet")
     if mission.geofence is not None:
@@ -119,9 +117,10 @@ def initial_state(vehicle: VehicleSpec, p_G0: np.ndarray) -> VehicleState:
 
 
 def simulate(mission: Mission, law: str | None = None, record: bool = True,
-             estimator: str = "auto") -> SimulationResult:
+             estimator: str = "auto", occupancy=None) -> SimulationResult:
     """Run the whole engagement; ``law`` overrides every vehicle's guidance law;
-    ``estimator`` chooses what guidance is fed (:func:`companion.navigator.make_estimator`)."""
+    ``estimator`` chooses what guidance is fed (:func:`companion.navigator.make_estimator`);
+    ``occupancy``: a prebuilt map of the mission's obstacles (default: built here)."""
     check_supported(mission)
     Ts = mission.sample_time_s
     R = mission.capture_radius_m
@@ -137,14 +136,17 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
     states: list[VehicleState] = []
     navigators: list[Navigator] = []
     dyns = []
+    occ = occupancy_for(mission) if occupancy is None else occupancy
     for v in mission.vehicles:
-        p = nav_params(v, Ts, law)
+        p = nav_params(v, Ts, law, guard=guard_for(mission, v, occ))
         navigators.append(Navigator(p, make_estimator(mission.target.measurement, exact=True,
                                                          kind=estimator)))
         dyns.append(VehicleDynamics(v.limits, v.dynamics.time_constant_s,
                                     v.dynamics.max_accel_m_s2))
         states.append(initial_state(v, p_G[0]))
         run = VehicleRun(name=v.name, law=p.law.name)
+        if occ is not None:
+            run.min_clearance_m = round(occ.clearance_m(v.position_m) - v.radius_m, 6)
         run.oracle_time_s = oracle_time_piecewise(
             p_G, Ts, v.position_m, v.limits.v_max_m_s, R, mission.max_time_s)
         run.positions_m.append(v.position_m.copy())
@@ -181,9 +183,12 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
             if estimate is None:  # nothing seen yet: fly on as before
                 new_state = advance(state, state.flight.velocity, dt, dyns[i])
             else:
-                step = nav.step(k, t, state.p_m, state.flight, estimate)
+                step = nav.step(k, t, state.p_m, state.flight, estimate, state.v_m_s)
                 new_state = advance(state, step.v_setpoint, dt, dyns[i])
                 run.infeasible_steps += not step.feasible
+                if step.guard_action != "none":
+                    run.guard_actions[step.guard_action] = (
+                        run.guard_actions.get(step.guard_action, 0) + 1)
                 if record:
                     run.steps.append(step)
             p_G_end = p_G[k] + dt * v_G
@@ -200,9 +205,20 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
             else:
                 run.path_length_m += float(np.linalg.norm(new_state.p_m - state.p_m))
                 run.positions_m.append(new_state.p_m.copy())
+            if occ is not None:
+                _contact(run, occ, mission.vehicles[i].radius_m, state.p_m, run.positions_m[-1])
             states[i] = new_state
     label = law or _common_law(runs)
     return SimulationResult(mission, label, runs, traj, n_flown)
+
+
+def _contact(run: VehicleRun, occ, radius_m: float, p0: np.ndarray, p1: np.ndarray) -> None:
+    """Collisions (cli.md: steps whose true swept body touched an occupied cell) and
+    minimum clearance (body surface to the nearest occupied cell, m)."""
+    run.collisions += occ.sweep_hits(p0, p1, radius_m)
+    c = round(max(occ.clearance_m(p1) - radius_m, 0.0), 6)
+    if run.min_clearance_m is None or c < run.min_clearance_m:
+        run.min_clearance_m = c
 
 
 def _common_law(runs: list[VehicleRun]) -> str:

@@ -44,10 +44,63 @@ def _draw_uncertainty(ax, res: SimulationResult, conv, n_ellipsoids: int = 12) -
         ax.plot_wireframe(x, y, z, color="gray", lw=0.3, alpha=0.6)
 
 
+def _box_edges(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
+    c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                  for z in (lo[2], hi[2])])
+    pairs = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7),
+             (0, 4), (1, 5), (2, 6), (3, 7)]
+    return [c[[a, b]] for a, b in pairs]
+
+
+def draw_obstacles(ax, mission, conv, cells: bool = False, max_cells: int = 4000) -> None:
+    """The mission's primitives (spheres and cylinders as wireframes, boxes as edges)
+    and, with ``cells`` or a map loaded from a ``.bt`` file, the occupied cells'
+    centres (at most ``max_cells``, the largest first)."""
+    from companion.mission_model import BoxSpec, CylinderSpec, SphereSpec
+
+    grey = dict(color="dimgray", lw=0.5, alpha=0.6)
+    u = np.linspace(0, 2 * np.pi, 16)
+    for ob in mission.obstacles:
+        if isinstance(ob, SphereSpec):
+            v = np.linspace(0, np.pi, 9)
+            x = ob.center_m[0] + ob.radius_m * np.outer(np.cos(u), np.sin(v))
+            y = ob.center_m[1] + ob.radius_m * np.outer(np.sin(u), np.sin(v))
+            z = ob.center_m[2] + ob.radius_m * np.outer(np.ones_like(u), np.cos(v))
+            pts = conv(np.stack([x, y, z], axis=-1).reshape(-1, 3)).reshape((*x.shape, 3))
+            ax.plot_wireframe(pts[..., 0], pts[..., 1], pts[..., 2], **grey)
+        elif isinstance(ob, CylinderSpec):
+            zs = ob.center_m[2] + np.array([-0.5, 0.5]) * ob.height_m
+            x = ob.center_m[0] + ob.radius_m * np.outer(np.cos(u), np.ones(2))
+            y = ob.center_m[1] + ob.radius_m * np.outer(np.sin(u), np.ones(2))
+            z = np.outer(np.ones_like(u), zs)
+            pts = conv(np.stack([x, y, z], axis=-1).reshape(-1, 3)).reshape((*x.shape, 3))
+            ax.plot_wireframe(pts[..., 0], pts[..., 1], pts[..., 2], **grey)
+        elif isinstance(ob, BoxSpec):
+            half = 0.5 * np.asarray(ob.size_m)
+            for e in _box_edges(ob.center_m - half, ob.center_m + half):
+                e = conv(e)
+                ax.plot(e[:, 0], e[:, 1], e[:, 2], **grey)
+    from_file = mission.map is not None and mission.map.file is not None
+    if cells or from_file:
+        from companion.world import occupancy_for
+
+        occ = occupancy_for(mission)
+        if occ is None or not occ.n_occupied:
+            return
+        boxes = occ.occupied_boxes
+        size = boxes[:, 1, 0] - boxes[:, 0, 0]
+        keep = np.argsort(-size)[:max_cells]
+        centres = conv(boxes[keep].mean(axis=1))
+        ax.scatter(centres[:, 0], centres[:, 1], centres[:, 2], s=2, color="tab:red",
+                   alpha=0.25, label=f"occupied cells ({len(boxes)})")
+
+
 def plot_results(
-    results: dict[str, SimulationResult], path: Path, title: str | None = None
+    results: dict[str, SimulationResult], path: Path, title: str | None = None,
+    cells: bool = False,
 ) -> None:
-    """Draw every vehicle of every result (keyed by a label such as the law)."""
+    """Draw every vehicle of every result (keyed by a label such as the law), the
+    obstacles, and the occupied cells when ``cells``."""
     first = next(iter(results.values()))
     ned = first.mission.frame == "ned"
     conv = enu_to_ned if ned else np.asarray
@@ -59,6 +112,7 @@ def plot_results(
     ax.plot(pg[:, 0], pg[:, 1], pg[:, 2], color="black", lw=1.5, label="target")
     ax.scatter(*pg[0], color="black", marker="o", s=25)
     _draw_uncertainty(ax, first, conv)
+    draw_obstacles(ax, first.mission, conv, cells)
     i = 0
     for label, res in results.items():
         for run in res.vehicles:

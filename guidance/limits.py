@@ -108,6 +108,12 @@ def canonical_angles(v: float, mu: float, varpi: float) -> tuple[float, float, f
     return v, mu, float(wrap_pi(varpi))
 
 
+def at_standstill(flight: FlightState, limits: RateLimits) -> bool:
+    """True at (or clipped up to) ``v_min``, where eq (3) leaves the angles free (rule 6)."""
+    eps = _EPS_REL * max(limits.v_max_m_s if math.isfinite(limits.v_max_m_s) else 1.0, 1.0)
+    return flight.v_m_s <= limits.v_min_m_s + 2.0 * eps
+
+
 def apply_limits(
     prev: FlightState, v_cmd: np.ndarray, limits: RateLimits, Ts: float
 ) -> tuple[FlightState, LimitFlags]:

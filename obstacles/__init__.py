@@ -1,0 +1,15 @@
+"""Obstacles: the occupied-cell map behind the paper's obstacle step (§4.2, eq 27).
+
+ENU metres, z up. Modules (imports flow companion -> obstacles, never back):
+
+- :mod:`obstacles.primitives`: sphere / box / z-cylinder, exact distance and box tests;
+- :mod:`obstacles.decomposition`: the workspace as an adaptive octree of free and
+  occupied cells on OctoMap's grid;
+- :mod:`obstacles.octomap_file`: ``.bt`` files (write the cells, read ``map.file``);
+- :mod:`obstacles.brute_force`: exact reference answers by scanning every cell;
+- :mod:`obstacles.fcl_map`: the maps backed by python-fcl (``OcTree`` and boxes);
+- :mod:`obstacles.box_index`, :mod:`obstacles.clearance_bound`: the exact nearest-cell
+  index and the conservative fast path they use;
+- :mod:`obstacles.occupancy`: the :class:`~obstacles.occupancy.OccupancyMap` protocol
+  and :func:`~obstacles.occupancy.build_map` / :func:`~obstacles.occupancy.map_from_spec`.
+"""

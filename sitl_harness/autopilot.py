@@ -44,9 +44,10 @@ land, RTL) may stop the vehicle: they use ``v_min = 0`` and no angle-rate bounds
 multicopter's position controller does. Internal state is ENU (z up); MAVLink is NED,
 converted only with :mod:`guidance.frames`.
 
-Contact with obstacles is not checked here. The hook for it is ``on_step``: a callable
+Contact with obstacles is not checked here but through ``on_step``: a callable
 ``on_step(t_s, previous_state, new_state)`` called after every physics step, so a
-swept-volume checker can see every segment the vehicle flies.
+swept-volume checker (:mod:`sitl_harness.contact`) sees every segment the vehicle
+flies; :meth:`SimulatedAutopilot.announce` lets it report a contact as STATUSTEXT.
 """
 
 from __future__ import annotations
@@ -998,6 +999,10 @@ class SimulatedAutopilot:
     def _queue(self, msg: Message) -> None:
         self._tx_types[msg.get_type()] += 1
         self._outbox.append(msg)
+
+    def announce(self, text: str, severity: int = mavlink.MAV_SEVERITY_CRITICAL) -> None:
+        """Queue a STATUSTEXT from outside the autopilot (e.g. an obstacle contact)."""
+        self._statustext(severity, text)
 
     def _statustext(self, severity: int, text: str) -> None:
         self._queue(mavlink.MAVLink_statustext_message(severity, text.encode()[:50]))

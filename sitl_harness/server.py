@@ -43,6 +43,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance.geodesy import GeodeticOrigin
 from sitl_harness.autopilot import AutopilotConfig, SimulatedAutopilot
+from sitl_harness.contact import ContactMonitor, occupancy_of
 from sitl_harness.faults import FaultConfig, FaultInjector, mavlink_message_id
 from sitl_harness.models.measurement import MeasurementModel
 from sitl_harness.models.target import TargetTrajectory
@@ -157,12 +158,18 @@ class SitlHarness:
         link = mission.link
         origin = GeodeticOrigin(*link.origin)
         tau, acc = _dynamics(mission, o)
+        occupancy = occupancy_of(mission)
+        self.contact: ContactMonitor | None = None
+        if occupancy is not None:
+            self.contact = ContactMonitor(occupancy, mission.vehicles[0].radius_m)
         self.autopilot = SimulatedAutopilot(
             initial_state,
             AutopilotConfig(dialect=o.autopilot, system_id=o.system_id, origin=origin,
                             limits=mission.vehicles[0].limits, time_constant_s=tau,
                             max_accel_m_s2=acc),
-            start=o.start)
+            start=o.start, on_step=None if self.contact is None else self.contact.on_step)
+        if self.contact is not None:
+            self.contact.announce = self.autopilot.announce
         target_id = o.target_system_id or link.target_system_id
         self.publisher = TargetPublisher(
             trajectory, MeasurementModel(mission.target.measurement, trajectory),
@@ -315,6 +322,7 @@ class SitlHarness:
             "ticks": self.ticks,
             "late_ticks": self.late_ticks,
             "delayed_dropped": self._dropped_pending,
+            "obstacles": None if self.contact is None else self.contact.summary(),
         }
 
 

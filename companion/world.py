@@ -1,0 +1,60 @@
+"""The mission's obstacles as the navigation step sees them: the occupied-cell map and
+each vehicle's collision guard (guidance-math §13; ``obstacles`` and ``map`` keys of
+mission-format.md). Built once per mission, shared by the offline simulator, the SITL
+harness's contact check and the daemon."""
+
+from __future__ import annotations
+
+from companion.mission_model import MapSpec, Mission, VehicleSpec
+from obstacles.avoidance import Guard, GuardConfig
+from obstacles.occupancy import OccupancyMap, map_from_spec
+
+STOP_TIME_CONSTANTS = 3.0  # a first-order lag has shed 95 % of a velocity change by then
+
+
+def map_spec(mission: Mission) -> MapSpec:
+    return mission.map if mission.map is not None else MapSpec()
+
+
+def has_world(mission: Mission) -> bool:
+    """True when the mission has obstacles or a map file to guard against."""
+    spec = mission.map
+    return bool(mission.obstacles) or (spec is not None and spec.file is not None)
+
+
+def occupancy_for(mission: Mission, backend: str = "auto") -> OccupancyMap | None:
+    """The occupied-cell map of the mission (None without obstacles or a map file)."""
+    if not has_world(mission):
+        return None
+    return map_from_spec(mission.obstacles, map_spec(mission), backend=backend)
+
+
+def stop_time_s(vehicle: VehicleSpec) -> float:
+    """How long the vehicle needs to follow a velocity change (its lag), s."""
+    dyn = vehicle.dynamics
+    t = STOP_TIME_CONSTANTS * dyn.time_constant_s
+    if dyn.max_accel_m_s2 is not None and dyn.max_accel_m_s2 > 0.0:
+        t = max(t, vehicle.limits.v_max_m_s / dyn.max_accel_m_s2)
+    return t
+
+
+def guard_for(mission: Mission, vehicle: VehicleSpec, occupancy: OccupancyMap | None,
+              lagged: bool | None = None, stop_time: float | None = None) -> Guard | None:
+    """A vehicle's guard: radius = body radius + ``map.safety_margin``.
+
+    ``lagged`` (default: the vehicle model has a lag or an acceleration bound) turns on
+    the lag fan; the daemon, flying a real autopilot, always passes True and its
+    measured response time as ``stop_time``."""
+    if occupancy is None:
+        return None
+    spec = map_spec(mission)
+    dyn = vehicle.dynamics
+    if lagged is None:
+        lagged = dyn.time_constant_s > 0.0 or dyn.max_accel_m_s2 is not None
+    cfg = GuardConfig(
+        radius_m=vehicle.radius_m + spec.safety_margin_m,
+        detection_range_m=spec.detection_range_m,
+        stop_time_s=stop_time_s(vehicle) if stop_time is None else stop_time,
+        lagged=lagged,
+    )
+    return Guard(occupancy, cfg)

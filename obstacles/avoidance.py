@@ -1,0 +1,300 @@
+"""The collision guard: the last thing in the navigation step (paper §4.2, eq 27).
+
+The paper proposes the next position from the guidance velocity and, when it falls in
+an occupied cell, moves to the nearest empty cell instead, resuming parallel
+navigation once the obstacle is passed. guidance-math §13 corrects two things, and so
+does this module (deliberate departures from the paper):
+
+* **Swept volume, not the end cell.** A step is checked as the vehicle's sphere
+  (body radius + ``map.safety_margin``) swept along the whole step, a capsule, so a
+  fast vehicle cannot tunnel through a thin wall. When the vehicle's velocity lags the
+  setpoint (a first-order lag or an acceleration bound: the harness, a real
+  autopilot) the path over the step lies in the triangle spanned by the current
+  velocity and the setpoint (``p(t) = p + a(t) v_sp + b(t) v_0`` with
+  ``a, b >= 0``, ``a + b = t``); it is covered by a fan of capsules from ``p`` to
+  points spaced along the far edge, inflated by the largest distance a point between
+  two neighbouring rays can have from both (a bound by convexity of the distance to a
+  segment; zero when the triangle is degenerate).
+* **A choice, not a jump.** When the proposed step is not free, candidate velocities
+  around it *within the M1/M2 limits of eq 3* (angles within ``M Ts`` of the flown
+  ones; any direction from standstill, where eq 3 leaves the angles free) and at
+  lower speeds are tried; the free one with the most closing speed toward the target
+  wins (ties: the one closest to the guidance command, then to the side chosen
+  last time, so the vehicle does not dither at a wall). When none is free it brakes
+  (``v_min``: eq 3 lets speed change at once; from there every direction is
+  reachable). Guidance resumes by itself: the proposed step is taken as soon as it is
+  free again.
+
+Beyond the step, each candidate must also leave room to stop: the capsule is extended
+by ``stop_time_s`` of flight (the lag), capped at ``detection_range_m``; obstacles
+farther than that never alter guidance. The floor of the workspace (``map.bounds`` z
+min) is the ground: a vehicle above it never dives below it (under a wall). A vehicle
+already inside the inflated margin
+(it started there, or was pushed) *escapes*: the candidate that gains the most
+clearance is taken.
+
+Pure and synchronous: :func:`guard_step` takes the map and returns a
+:class:`GuardDecision`. ENU metres, seconds.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from guidance.frames import direction
+from guidance.limits import FlightState, RateLimits, apply_limits, at_standstill
+from obstacles.occupancy import OccupancyMap
+
+ACTIONS = ("clear", "avoid", "brake", "escape", "trapped")
+SIDE_WEIGHT = 0.02  # keep sliding the way the last avoidance went (no dithering at a wall)
+LATERAL_WEIGHT = 0.0  # > 0 slides slowly along walls (tried 0.2: more dead ends)
+CLEAR_CHECKS = 32  # candidates tried for a step clear ahead, best ranked first
+SAFE_CHECKS = 96  # then for a step that is merely safe
+_MAX_FAN = 6  # capsules in a lag fan at most (the inflation grows instead)
+
+
+def _point_segment_distance(x: np.ndarray, e: np.ndarray) -> float:
+    """Distance from point ``x`` to the segment from the origin to ``e``."""
+    ee = float(e @ e)
+    t = 0.0 if ee == 0.0 else min(max(float(x @ e) / ee, 0.0), 1.0)
+    return float(np.linalg.norm(x - t * e))
+
+
+def _fibonacci_directions(n: int) -> np.ndarray:
+    """``n`` unit vectors spread evenly over the sphere (golden-angle spiral)."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    phi = i * math.pi * (3.0 - math.sqrt(5.0))
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """How one vehicle is guarded.
+
+    ``radius_m``: body radius + ``map.safety_margin``. ``stop_time_s``: flight time
+    added to each check so the vehicle can still stop (about three time constants of
+    its velocity lag; 0 for the paper's ideal vehicle). ``lagged``: check the lag fan
+    between the flown velocity and the setpoint. ``n_angle``: candidates per angle axis
+    within the rate limits; ``n_sphere``: directions tried when the angles are free.
+    """
+
+    radius_m: float
+    detection_range_m: float = 30.0
+    stop_time_s: float = 0.0
+    lagged: bool = False
+    n_angle: int = 5
+    n_sphere: int = 48
+    speed_fractions: tuple[float, ...] = (1.0, 0.5)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.radius_m) and self.radius_m > 0.0):
+            raise ValueError(f"radius_m must be > 0, not {self.radius_m}")
+        if not self.detection_range_m > 0.0:
+            raise ValueError(f"detection_range_m must be > 0, not {self.detection_range_m}")
+
+
+@dataclass(frozen=True)
+class GuardDecision:
+    """What the guard sends. ``action``: ``clear`` (the proposed step as is), ``avoid``
+    (another candidate), ``brake`` (slow to ``v_min``), ``escape`` (inside the margin:
+    the candidate gaining most clearance), ``trapped`` (nothing free: braking anyway).
+    ``checked``: candidates tried."""
+
+    flight: FlightState
+    action: str
+    checked: int
+
+    @property
+    def v_setpoint(self) -> np.ndarray:
+        return self.flight.velocity
+
+
+class Guard:
+    """The map and a vehicle's :class:`GuardConfig`; :meth:`step` is :func:`guard_step`."""
+
+    def __init__(self, occupancy: OccupancyMap, config: GuardConfig) -> None:
+        self.map = occupancy
+        self.config = config
+        self._sphere = _fibonacci_directions(config.n_sphere)
+        self._side: np.ndarray | None = None  # unit direction of the last avoidance
+        self._floor_m = float(np.asarray(occupancy.bounds_m, dtype=float)[0, 2])
+
+    def step_is_free(self, p_m: np.ndarray, v_flown: np.ndarray, v_sp: np.ndarray,
+                     Ts: float, ahead_s: float = 0.0) -> bool:
+        """Is the swept volume of one step and the stop margin after it free, and the
+        setpoint's ray for ``ahead_s`` more seconds (capped at the detection range)?
+
+        Ideal vehicle: one capsule along ``v_sp``. Lagged vehicle: the path while the
+        setpoint is held for ``T = Ts + stop_time_s`` lies in the triangle
+        ``p + a v_sp + b v_flown`` (``a, b >= 0``, ``a + b <= T``), covered by a fan of
+        inflated capsules (module notes); then the ray along ``v_sp``."""
+        cfg, occ = self.config, self.map
+        r = cfg.radius_m
+        T = Ts + cfg.stop_time_s
+        speed = float(np.linalg.norm(v_sp))
+        reach_s = T + ahead_s
+        if speed * reach_s > cfg.detection_range_m:
+            reach_s = max(T, cfg.detection_range_m / speed)
+        inside = self._in_bounds(p_m)
+        if inside and not self._in_bounds(p_m + v_sp * reach_s):
+            return False
+        if occ.sweep_hits(p_m, p_m + v_sp * reach_s, r):
+            return False
+        if cfg.lagged:
+            dv = np.asarray(v_flown, dtype=float) - v_sp
+            edge = float(np.linalg.norm(dv)) * T
+            if edge > 1e-9:
+                n = min(_MAX_FAN, max(1, math.ceil(edge / r)))
+                ends = [T * (v_sp + (j / n) * dv) for j in range(n + 1)]  # relative to p
+                # a point between rays j and j+1 is within d1 d2 / (d1 + d2) of one of
+                # them, d1 = dist(E_j+1, ray j), d2 = dist(E_j, ray j+1): the distance to
+                # a segment is convex, so on the far edge it is <= s d1 resp. (1 - s) d2,
+                # and min(s d1, (1 - s) d2) <= d1 d2 / (d1 + d2); zero when degenerate
+                gap = 0.0
+                for a, b in itertools.pairwise(ends):
+                    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+                    if float(np.linalg.norm(np.cross(a, b))) <= 1e-9 * max(na * nb, 1e-12):
+                        continue  # collinear: the far edge lies on the two rays
+                    d1, d2 = _point_segment_distance(b, a), _point_segment_distance(a, b)
+                    if d1 > 0.0 and d2 > 0.0:
+                        gap = max(gap, d1 * d2 / (d1 + d2))
+                infl = r + gap
+                for e in ends[1:]:  # ends[0] is the ray along v_sp, checked above
+                    if inside and not self._in_bounds(p_m + e):
+                        return False
+                    if occ.sweep_hits(p_m, p_m + e, infl):
+                        return False
+        return True
+
+    def _in_bounds(self, p_m: np.ndarray) -> bool:
+        """Above the workspace's floor (``map.bounds`` z min, the ground): a vehicle
+        above it never goes below it, where the map knows nothing (a wall standing on
+        the ground is not to be passed underneath). The other faces are open: the
+        map is blank beyond them, as the mission-format default bounds intend."""
+        return bool(p_m[2] >= self._floor_m)
+
+    def ahead_s(self, limits: RateLimits) -> float:
+        """How far ahead a step should be clear to turn away in time: a quarter turn at
+        the slower of M1, M2 (0 when turns are instant), and at least the stop time."""
+        m = min(limits.M1_rad_s, limits.M2_rad_s)
+        turn = 0.0 if math.isinf(m) or m <= 0.0 else (math.pi / 2) / m
+        return max(turn, self.config.stop_time_s)
+
+    def _candidates(self, prev: FlightState, proposed: FlightState, limits: RateLimits,
+                    Ts: float, toward: np.ndarray) -> list[FlightState]:
+        """Velocities reachable in one step per eq 3, around the proposed one; the last
+        is the brake (``v_min``)."""
+        cfg = self.config
+        speeds = sorted({max(f * proposed.v_m_s, limits.v_min_m_s * 1.0001)
+                         for f in cfg.speed_fractions}, reverse=True)
+        free_angles = at_standstill(prev, limits) or (
+            math.isinf(limits.M1_rad_s) and math.isinf(limits.M2_rad_s))
+        dirs: list[np.ndarray] = [direction(proposed.mu_rad, proposed.varpi_rad)]
+        if free_angles:
+            dirs.extend(self._sphere)
+            dirs.append(toward)
+        else:
+            n = max(cfg.n_angle, 2)
+            dmu = limits.M1_rad_s * Ts if math.isfinite(limits.M1_rad_s) else math.pi
+            dvp = limits.M2_rad_s * Ts if math.isfinite(limits.M2_rad_s) else math.pi
+            for a in np.linspace(-1.0, 1.0, n):
+                for b in np.linspace(-1.0, 1.0, n):
+                    mu = float(np.clip(prev.mu_rad + a * dmu, -math.pi / 2, math.pi / 2))
+                    dirs.append(direction(mu, prev.varpi_rad + b * dvp))
+        out = []
+        for d in dirs:
+            for s in speeds:
+                f, _ = apply_limits(prev, s * np.asarray(d), limits, Ts)
+                out.append(f)
+        out.append(apply_limits(prev, np.zeros(3), limits, Ts)[0])
+        return out
+
+    def step(self, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightState,
+             proposed: FlightState, limits: RateLimits, Ts: float,
+             target_p_m: np.ndarray) -> GuardDecision:
+        return guard_step(self, p_m, v_flown, prev, proposed, limits, Ts, target_p_m)
+
+
+def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightState,
+               proposed: FlightState, limits: RateLimits, Ts: float,
+               target_p_m: np.ndarray) -> GuardDecision:
+    """Check the proposed (already rate-limited) setpoint; replace it if it collides.
+
+    ``prev``: the flight state the limiter started from (the last setpoint);
+    ``v_flown``: the vehicle's actual velocity (for the lag fan); ``target_p_m``: the
+    estimated target position (closing speed is measured toward it).
+
+    Two tiers: a step is *safe* when its own swept volume and the stop margin are free
+    (only safe steps are ever returned, except ``trapped``); it is *clear* when it is
+    also free for :meth:`Guard.ahead_s` more (the time to turn away). The proposed step
+    is kept when clear; otherwise the safe candidate with the best score wins: clear
+    ones first, then closing speed toward the target, then closeness to the command
+    and to the side taken last time."""
+    p_m = np.asarray(p_m, dtype=float)
+    v_flown = np.asarray(v_flown, dtype=float)
+    ahead = guard.ahead_s(limits)
+    if guard.step_is_free(p_m, v_flown, proposed.velocity, Ts, ahead):
+        return GuardDecision(proposed, "clear", 1)
+
+    occ, cfg = guard.map, guard.config
+    los = np.asarray(target_p_m, dtype=float) - p_m
+    rng = float(np.linalg.norm(los))
+    toward = los / rng if rng > 0.0 else direction(proposed.mu_rad, proposed.varpi_rad)
+    v_prop = proposed.velocity
+    u_prop = v_prop / max(float(np.linalg.norm(v_prop)), 1e-12)
+    inside = occ.sweep_hits(p_m, p_m, cfg.radius_m)
+
+    cands = guard._candidates(prev, proposed, limits, Ts, toward)
+    brake = cands[-1]
+    best, checked = None, 1
+    if inside:
+        best_score = -math.inf
+        for f in cands:
+            v = f.velocity
+            score = occ.clearance_m(p_m + v * Ts, max_range_m=cfg.detection_range_m)
+            if math.isinf(score):
+                score = cfg.detection_range_m + float(v @ toward) * Ts
+            if score > best_score:
+                best, best_score = f, score
+        checked += len(cands)
+    else:
+        # rank by the score a candidate would have (closing speed toward the target,
+        # then closeness to the command and to the side taken last time); take the
+        # first that is clear, else the first that is at least safe
+        def rank(f: FlightState) -> float:
+            v = f.velocity
+            u = v / max(f.v_m_s, 1e-12)
+            side = 0.0 if guard._side is None else float(u @ guard._side)
+            closing = float(v @ toward)
+            lateral = math.sqrt(max(f.v_m_s * f.v_m_s - closing * closing, 0.0))
+            return (closing - LATERAL_WEIGHT * lateral + 0.05 * f.v_m_s * float(u @ u_prop)
+                    + SIDE_WEIGHT * f.v_m_s * side)
+
+        ranked = sorted(cands[:-1], key=rank, reverse=True)  # the brake: last resort
+        # the best CLEAR_CHECKS candidates must be clear ahead, else the best
+        # SAFE_CHECKS merely safe (a bounded cost per step: the daemon's loop), else
+        # the brake
+        tiers = (((ahead, CLEAR_CHECKS), (0.0, SAFE_CHECKS)) if ahead > 0.0
+                 else ((0.0, SAFE_CHECKS),))
+        for look, budget in tiers:
+            for f in [*ranked[:budget], brake]:
+                checked += 1
+                if guard.step_is_free(p_m, v_flown, f.velocity, Ts, look):
+                    best = f
+                    break
+            if best is not None:
+                break
+    if best is not None and inside:
+        return GuardDecision(best, "escape", checked)
+    if best is brake:
+        return GuardDecision(brake, "brake", checked)
+    if best is not None:
+        guard._side = best.velocity / max(best.v_m_s, 1e-12)
+        return GuardDecision(best, "avoid", checked)
+    return GuardDecision(brake, "trapped", checked)

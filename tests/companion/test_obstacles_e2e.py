@@ -1,0 +1,66 @@
+"""Obstacles end to end over MAVLink: the companion flies missions with obstacles in
+the SITL harness, whose own contact monitor (the truth) must see zero contacts."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.mission import load_mission
+from companion.run_commands import demo_engagement
+from guidance.limits import FlightState
+from sitl_harness.autopilot import AutopilotConfig, SimulatedAutopilot
+from sitl_harness.contact import ContactMonitor, occupancy_of
+from sitl_harness.models.vehicle import VehicleState
+
+ROOT = Path(__file__).resolve().parents[2]
+MISSIONS = ROOT / "config" / "missions"
+
+
+@pytest.mark.timeout(400)
+def test_example4_over_mavlink_zero_contacts(tmp_path):
+    """The paper's Example 4 (spheres on the path, 70 m/s, ~127 s) flown by the daemon
+    against the harness: intercept, zero contacts, the guard acted."""
+    mission = load_mission(MISSIONS / "paper" / "example4.yaml")
+    report, harness = asyncio.run(asyncio.wait_for(
+        demo_engagement(mission, log_dir=tmp_path), 360.0))
+    s = report.summary()["vehicles"][0]
+    assert report.outcome == "intercepted", report.outcome
+    assert harness["obstacles"]["contacts"] == 0, harness["obstacles"]
+    assert harness["obstacles"]["min_clearance_m"] > 0.0
+    assert s["collisions"] == 0 and s["min_clearance_m"] > 0.0, s
+    assert report.guard_actions.get("avoid", 0) > 0, report.guard_actions  # it had to act
+    assert 100.0 < report.time_s < 200.0, report.time_s
+
+
+def test_wall_gap_over_mavlink_zero_contacts(tmp_path):
+    """A wall with one gap, with the harness's default airframe (0.3 s lag, 8 m/s^2):
+    the daemon's lag-aware guard finds the gap without touching the wall."""
+    mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
+    report, harness = asyncio.run(asyncio.wait_for(demo_engagement(mission), 200.0))
+    assert harness["obstacles"]["contacts"] == 0, harness["obstacles"]
+    assert report.summary()["vehicles"][0]["collisions"] == 0
+    assert report.outcome == "intercepted", report.outcome
+
+
+def test_the_harness_reports_a_contact_as_statustext():
+    """The contact monitor is real: a vehicle flown straight through the wall is seen,
+    counted once per contact and announced by the autopilot as STATUSTEXT."""
+    mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
+    occ = occupancy_of(mission)
+    state = VehicleState.initial(np.array([50.0, 0.0, 30.0]), 10.0, 0.0, 0.0)
+    ap = SimulatedAutopilot(state, AutopilotConfig(limits=mission.vehicles[0].limits))
+    mon = ContactMonitor(occ, 0.5, announce=ap.announce)
+    p = np.array([50.0, 0.0, 30.0])
+    for _ in range(30):  # 0.5 m steps through x = 60..62
+        q = p + np.array([0.5, 0.0, 0.0])
+        mon.on_step(0.0, VehicleState(p, np.zeros(3), FlightState(0, 0, 0)),
+                    VehicleState(q, np.zeros(3), FlightState(0, 0, 0)))
+        p = q
+    assert mon.contacts == 1 and mon.contact_steps >= 4
+    assert mon.summary()["min_clearance_m"] == 0.0
+    texts = [m.text for m in ap.take_outgoing() if m.get_type() == "STATUSTEXT"]
+    assert any("Contact with obstacle" in t for t in texts), texts
