@@ -24,6 +24,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/guidance_suite.py
 	$(PY) benchmarks/companion_loop.py
 	$(PY) benchmarks/estimation.py
+	$(PY) benchmarks/obstacles.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

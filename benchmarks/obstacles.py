@@ -233,12 +233,89 @@ def bench_size(target: int, n_queries: int, n_brute: int, repeats: int,
     return row
 
 
+MISSION_FILES = ("paper/example4.yaml", "obstacles/wall_gap.yaml", "obstacles/city_block.yaml",
+                 "obstacles/forest.yaml", "obstacles/bt_pillars.yaml")
+N_RANDOM_FIELDS = 20
+
+
+def _fly(mission: Any) -> dict[str, Any]:
+    """One offline engagement with the guard: figures plus guard time per step."""
+    import obstacles.avoidance as avoidance
+    from companion.offline import simulate
+    from companion.world import occupancy_for
+
+    occ = occupancy_for(mission)
+    times: list[float] = []
+    orig = avoidance.guard_step
+
+    def timed(*a: Any, **k: Any) -> Any:
+        t0 = time.perf_counter()
+        d = orig(*a, **k)
+        times.append(time.perf_counter() - t0)
+        return d
+
+    avoidance.guard_step = timed
+    try:
+        res = simulate(mission, occupancy=occ, record=False)
+    finally:
+        avoidance.guard_step = orig
+    run = res.vehicles[0]
+    us = np.array(times) * 1e6 if times else np.zeros(1)
+    return {"intercepted": run.intercepted, "time_s": run.time_s,
+            "oracle_s": run.oracle_time_s, "t_over_oracle": run.time_over_oracle,
+            "collisions": run.collisions, "min_clearance_m": run.min_clearance_m,
+            "guard_actions": dict(run.guard_actions), "n_occupied": occ.n_occupied,
+            "guard_us_p50": float(np.percentile(us, 50)),
+            "guard_us_p99": float(np.percentile(us, 99))}
+
+
+def _random_field_mission(seed: int) -> Any:
+    """Random spheres between vehicle and target (as the property test draws them)."""
+    import yaml
+
+    from companion.mission import parse_mission_text
+
+    rng = np.random.default_rng(seed)
+    obstacles = []
+    while len(obstacles) < int(rng.integers(3, 9)):
+        c = np.array([rng.uniform(25, 135), rng.uniform(-30, 50), rng.uniform(10, 50)])
+        r = float(rng.uniform(2, 9))
+        if np.linalg.norm(c - [0, 0, 30]) < r + 8 or abs(c[0] - 160) < r + 15:
+            continue
+        obstacles.append({"sphere": {"center": c.round(2).tolist(), "radius": round(r, 2)}})
+    m = {"name": f"field{seed}", "sample_time": 0.1, "max_time": 90, "capture_radius": 1.0,
+         "vehicles": [{"name": "v", "position": [0, 0, 30], "speed": 12, "radius": 0.5,
+                       "limits": {"v_min": 0.5, "v_max": 12, "M1": 1.5, "M2": 1.5}}],
+         "target": {"position": [160, 20, 30], "speed": 3, "heading": "0.4*sin(0.2*t)"},
+         "obstacles": obstacles,
+         "map": {"resolution": 1.0, "bounds": [[-40, -80, 0], [240, 120, 80]],
+                 "safety_margin": 1.0, "detection_range": 30}}
+    return parse_mission_text(yaml.safe_dump(m), f"<field {seed}>")
+
+
 def mission_figures(report: dict[str, Any]) -> dict[str, Any] | None:
-    """Hook for mission-level figures (intercept rate, time over oracle and closest
-    approach with obstacles, steps refused by the guard, ...), to be filled in when the
-    companion's obstacle step flies missions. Return a dict of figures (rendered as a
-    table) or ``None`` while there is nothing to report."""
-    return None
+    """The shipped obstacle missions and random sphere fields flown offline with the
+    guard: intercept, time / oracle (the oracle ignores obstacles), collisions, minimum
+    clearance (body surface to the nearest occupied cell), guard cost per step."""
+    from companion.mission import load_mission
+
+    missions = ROOT / "config" / "missions"
+    rows = {}
+    for rel in MISSION_FILES:
+        rows[rel] = _fly(load_mission(missions / rel))
+    fields = [_fly(_random_field_mission(seed)) for seed in range(N_RANDOM_FIELDS)]
+    ratios = [f["t_over_oracle"] for f in fields if f["t_over_oracle"] is not None]
+    return {
+        "missions": rows,
+        "random_fields": {
+            "n": len(fields),
+            "intercept_rate": sum(f["intercepted"] for f in fields) / len(fields),
+            "collisions": sum(f["collisions"] for f in fields),
+            "min_clearance_m": min(f["min_clearance_m"] for f in fields),
+            "t_over_oracle_median": float(np.median(ratios)) if ratios else None,
+            "guard_us_p99_max": max(f["guard_us_p99"] for f in fields),
+        },
+    }
 
 
 def choose_backend(sizes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -431,10 +508,31 @@ def render(report: dict[str, Any]) -> str:
     lines.append("")
     mf = report.get("mission_figures")
     if mf:
-        lines.append("| figure | value |")
-        lines.append("|---|---|")
-        for k, v in mf.items():
-            lines.append(f"| {k} | {v} |")
+        lines.append("Offline simulator with the guard (fcl_octree map). t* is the oracle "
+                     "without obstacles; clearance is body surface to the nearest occupied "
+                     "cell (the safety margin is what the guard keeps).")
+        lines.append("")
+        lines.append("| mission | cells | intercepted | time (s) | t / t* | collisions | "
+                     "min clearance (m) | guard steps (avoid / brake / trapped) | "
+                     "guard p50 / p99 (us) |")
+        lines.append("|---|---|---|---|---|---|---|---|---|")
+        for name, r in mf["missions"].items():
+            ga = r["guard_actions"]
+            ratio = r["t_over_oracle"]
+            lines.append(
+                f"| {name} | {r['n_occupied']} | {'yes' if r['intercepted'] else 'no'} | "
+                f"{r['time_s'] if r['time_s'] is None else round(r['time_s'], 2)} | "
+                f"{'-' if ratio is None else round(ratio, 3)} | "
+                f"{r['collisions']} | {r['min_clearance_m']:.3f} | "
+                f"{ga.get('avoid', 0)} / {ga.get('brake', 0)} / {ga.get('trapped', 0)} | "
+                f"{r['guard_us_p50']:.0f} / {r['guard_us_p99']:.0f} |")
+        rf = mf["random_fields"]
+        lines.append("")
+        lines.append(f"Random sphere fields ({rf['n']}, 3-8 spheres of 2-9 m between vehicle "
+                     f"and target): intercept rate {rf['intercept_rate']:.0%}, collisions "
+                     f"{rf['collisions']}, minimum clearance {rf['min_clearance_m']:.3f} m, "
+                     f"median t / t* {rf['t_over_oracle_median']:.3f}, worst guard p99 "
+                     f"{rf['guard_us_p99_max']:.0f} us.")
     else:
         lines.append("Not measured yet: `mission_figures()` in `benchmarks/obstacles.py` is the "
                      "hook (intercept rate and time over oracle with obstacles, steps refused "

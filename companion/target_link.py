@@ -78,6 +78,7 @@ class TargetSession:
         self.target_addr: Addr | None = None
         self.latest: TargetMeasurement | None = None
         self.measurements = 0
+        self.fields_dropped = 0  # impossible optional fields (acc) dropped, message kept
 
     # ------------------------------------------------------------------ verbs
 
@@ -161,7 +162,15 @@ class TargetSession:
             raise _Invalid("FOLLOW_TARGET without position (est_capabilities bit 0 clear)")
         p_enu = self._local_enu(m.lat * 1e-7, m.lon * 1e-7, float(m.alt))
         v_enu = _vector_enu(m.vel, MAX_SPEED_M_S, "vel") if caps & CAP_VELOCITY else None
-        a_enu = _vector_enu(m.acc, MAX_ACCEL_M_S2, "acc") if caps & CAP_ACCELERATION else None
+        a_enu = None
+        if caps & CAP_ACCELERATION:
+            a_enu = _vector_enu(m.acc, math.inf, "acc")  # NaN / inf: the message is bad
+            if np.linalg.norm(a_enu) > MAX_ACCEL_M_S2:
+                # a finite but impossible acceleration (the paper's dithering targets
+                # report hundreds of m/s^2) loses only that optional field, which
+                # guidance does not use: counted, position and velocity kept
+                self.fields_dropped += 1
+                a_enu = None
         cov = np.asarray(m.position_cov, dtype=float)
         var = cov[_NED_TO_ENU_AXES] if np.all(np.isfinite(cov)) and np.all(cov > 0) else None
         return TargetMeasurement(now_s, int(m.timestamp), p_enu, v_enu, a_enu, var,

@@ -610,7 +610,7 @@ class TargetTracker:
         nis = float(y @ np.linalg.solve(S, y))
         gate = self._gates.get(len(z))
         fade = 1.0
-        coherent = self._coherent(t_s, p, Rp, x, P)
+        coherent = self._coherent(t_s, p, Rp, x, P, v)
         self._last_z = (t_s, p, float(np.trace(Rp)))
         if gate is not None and not nis <= gate:
             # the chain must start at the track (an accepted measurement) and stay
@@ -679,18 +679,21 @@ class TargetTracker:
         return self._in_manoeuvre or self._coherent_run >= self.manoeuvre_run
 
     def _coherent(self, t_s: float, p: np.ndarray, Rp: np.ndarray, x: np.ndarray,
-                  P: np.ndarray) -> bool:
+                  P: np.ndarray, v_meas: np.ndarray | None = None) -> bool:
         """Could the target have moved from the previous measurement to ``p``?
 
         A manoeuvre moves the measurements along a path; wild points jump about. The
         displacement ``|p - p_prev|`` must be within the two measurements' noise
-        (3 sigma of ``tr R_prev + tr R``) plus what twice the estimated speed (and 3
-        sigma of it, and 1 m/s) covers in the interval."""
+        (3 sigma of ``tr R_prev + tr R``) plus what twice the speed (the estimated one,
+        or the measured one if larger, plus 3 sigma of the estimate and 1 m/s) covers in
+        the interval."""
         if self._last_z is None:
             return False
         t0, p0, trR0 = self._last_z
         dt = max(t_s - t0, 0.0)
         speed = float(np.linalg.norm(x[3:6]))
+        if v_meas is not None:  # a dithering target's mean velocity understates its speed
+            speed = max(speed, float(np.linalg.norm(v_meas)))
         speed_sigma = math.sqrt(max(float(np.trace(P[3:6, 3:6])), 0.0))
         allowed = (3.0 * math.sqrt(trR0 + float(np.trace(Rp)))
                    + (2.0 * speed + 3.0 * speed_sigma + 1.0) * dt)

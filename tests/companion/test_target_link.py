@@ -119,6 +119,18 @@ def test_nan_or_impossible_values_are_invalid(kwargs):
     assert s.counters()["rejected"]["invalid_values"] == 1
 
 
+def test_an_impossible_acceleration_loses_only_that_field():
+    """The paper's dithering targets report hundreds of m/s^2: the optional, unused
+    acceleration is dropped and counted; position and velocity still reach guidance."""
+    s, tg = session(), Target()
+    lat_e7, lon_e7, alt = quantized_geodetic(np.array([5.0, 5.0, 5.0]))
+    s.receive_datagram(tg.follow_target(lat_e7, lon_e7, alt, vel=(1.0, 2.0, 0.0),
+                                        acc=(450.0, 0.0, 0.0)), SOURCE, 1.0)
+    (m,) = measurements(s)
+    assert m.a_enu_m_s2 is None and m.v_enu_m_s is not None
+    assert s.fields_dropped == 1 and s.counters()["rejected"]["invalid_values"] == 0
+
+
 def test_nonpositive_covariance_means_unknown_not_invalid():
     s, tg = session(), Target()
     lat_e7, lon_e7, alt = quantized_geodetic(np.array([5.0, 5.0, 5.0]))
