@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench lint fuzz clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,14 @@ bench: $(STAMP)
 	$(PY) benchmarks/companion_loop.py
 	$(PY) benchmarks/estimation.py
 	$(PY) benchmarks/obstacles.py
+
+# atheris over the MAVLink receive paths (not part of CI): FUZZ_RUNS inputs, 0 crashes
+FUZZ_RUNS ?= 1000000
+fuzz: $(STAMP)
+	$(PY) -m pip install --quiet 'atheris>=2.3,<4'
+	mkdir -p fuzz/corpus
+	$(PY) fuzz/make_corpus.py fuzz/corpus
+	$(PY) fuzz/fuzz_receive.py -atheris_runs=$(FUZZ_RUNS) fuzz/corpus
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -96,8 +96,8 @@ async def _fly(mission_path: Path, backend: str, rate_hz: float, seconds: float)
             sitl.wait(10)
         except subprocess.TimeoutExpired:
             sitl.kill()
-    lat = np.array(report.latencies_ms)
-    sends = np.array(report.guidance_send_times_s)
+    lat = np.array(list(report.latencies_ms))
+    sends = np.array(list(report.guidance_send_times_s))
     intervals = np.diff(sends) if len(sends) > 2 else np.array([np.nan])
     dev = np.abs(intervals - 1.0 / rate_hz) * 1e3
     return {

@@ -20,10 +20,12 @@ from typing import Any
 
 import numpy as np
 
+from companion.bounded import Decimated
 from companion.mission_model import Mission
 from companion.nav_step import nav_params
 from companion.navigator import Navigator, make_estimator
 from companion.run_log import JsonlLog
+from companion.signing import DEFAULT_STATE_PATH, link_signers
 from companion.supervisor import HOLD, OFFBOARD, Inputs, Supervisor
 from companion.vehicle_link import LinkTimeout
 from companion.world import guard_for, occupancy_for, stop_time_s
@@ -43,6 +45,8 @@ class RunConfig:
     takeoff_alt_m: float | None = None
     connect_timeout_s: float = 30.0
     vehicle_index: int = 0
+    # where the outgoing MAVLink signing timestamp persists (link.signing_key set)
+    signing_state_path: Path | None = DEFAULT_STATE_PATH
 
 
 @dataclass
@@ -61,12 +65,14 @@ class RunReport:
     setpoints_sent: int = 0
     guidance_steps: int = 0
     engaged_s: float = 0.0
-    latencies_ms: list[float] = field(default_factory=list)
-    guidance_send_times_s: list[float] = field(default_factory=list)  # loop clock
+    # bounded for hours-long runs (companion/bounded.py): every sample below 65536
+    latencies_ms: Decimated = field(default_factory=Decimated)
+    latency_max_ms: float | None = None  # exact, whatever the decimation kept
+    guidance_send_times_s: Decimated = field(default_factory=Decimated)  # loop clock
     failsafes: list[str] = field(default_factory=list)
     counters: dict[str, Any] = field(default_factory=dict)
-    positions_enu: list[np.ndarray] = field(default_factory=list)
-    target_positions_enu: list[np.ndarray] = field(default_factory=list)
+    positions_enu: Decimated = field(default_factory=Decimated)
+    target_positions_enu: Decimated = field(default_factory=Decimated)
     intercept_point_enu: np.ndarray | None = None
     log_path: Path | None = None
     occupancy: Any = None  # the mission's occupied-cell map (obstacles.occupancy)
@@ -87,7 +93,7 @@ class RunReport:
             self.min_clearance_m = c
 
     def summary(self) -> dict:
-        lat = np.array(self.latencies_ms) if self.latencies_ms else None
+        lat = np.array(list(self.latencies_ms)) if self.latencies_ms else None
         rejected = {k: 0 for k in ("malformed", "unsigned", "bad_signature", "replayed",
                                    "invalid_values", "gated")}
         rejected.update({k: int(v) for k, v in self.counters.get("rejected", {}).items()})
@@ -116,7 +122,8 @@ class RunReport:
                 "latency_ms": {
                     "p50": None if lat is None else round(float(np.percentile(lat, 50)), 4),
                     "p99": None if lat is None else round(float(np.percentile(lat, 99)), 4),
-                    "max": None if lat is None else round(float(lat.max()), 4),
+                    "max": None if self.latency_max_ms is None
+                    else round(float(self.latency_max_ms), 4),
                 },
                 "failsafes": list(self.failsafes),
                 "received": int(self.counters.get("received", 0)),
@@ -125,7 +132,8 @@ class RunReport:
         }
 
 
-FAILSAFE_OUTCOMES = ("vehicle_link_lost", "pilot_override", "offboard_refused")
+FAILSAFE_OUTCOMES = ("vehicle_link_lost", "pilot_override", "offboard_refused",
+                     "geofence_hold", "geofence_land", "geofence_rtl")
 
 
 def _open_links(cfg: RunConfig, tlog: Path | None):
@@ -133,15 +141,17 @@ def _open_links(cfg: RunConfig, tlog: Path | None):
     from companion.vehicle_link import create_target_source, create_vehicle_link
 
     link = cfg.mission.link
+    v_signer, t_signer = link_signers(link.signing_key, cfg.signing_state_path)
     if cfg.backend == "pymavlink":
         from companion.link_pymavlink import PymavlinkVehicleLink
 
         # ask for LOCAL_POSITION_NED at the setpoint rate: one fresh sample per step
         vehicle = PymavlinkVehicleLink(cfg.vehicle_url, tlog_path=tlog,
-                                       telemetry_rate_hz=cfg.rate_hz)
+                                       telemetry_rate_hz=cfg.rate_hz, signer=v_signer)
     else:
-        vehicle = create_vehicle_link(link, backend=cfg.backend, url=cfg.vehicle_url)
-    target = create_target_source(link, url=cfg.target_url)
+        vehicle = create_vehicle_link(link, backend=cfg.backend, url=cfg.vehicle_url,
+                                      signer=v_signer)
+    target = create_target_source(link, url=cfg.target_url, signer=t_signer)
     return vehicle, target
 
 
@@ -157,7 +167,8 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     # the vehicle's lag plus two loop periods (telemetry age and command latency)
     guard = guard_for(mission, spec, occ, lagged=True,
                       stop_time=stop_time_s(spec) + 2.0 * period)
-    nav = Navigator(nav_params(spec, period, guard=guard),
+    fence = None if mission.geofence is None else mission.geofence.bounds_m
+    nav = Navigator(nav_params(spec, period, guard=guard, fence_m=fence),
                     make_estimator(mission.target.measurement, exact=False))
     report = RunReport(mission, nav.params.law.name, spec.name)
     report.occupancy, report.radius_m = occ, spec.radius_m
@@ -178,7 +189,16 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
 
     try:
         await target.open()
-        await vehicle.connect(cfg.connect_timeout_s)
+        try:
+            await vehicle.connect(cfg.connect_timeout_s)
+        except Exception as exc:
+            # no vehicle (e.g. no authenticated heartbeat on a signed link): no setpoint
+            # was sent; say why in the log (not by STATUSTEXT) and let the caller fail
+            report.outcome = "connect_failed"
+            if log:
+                log.write({"event": f"connect failed: {exc}", "t_wall_s": loop.time()},
+                          loop.time(), flush=True)
+            raise
         event(f"vehicle connected ({vehicle.status.autopilot})")
         if cfg.takeoff_alt_m is not None and vehicle.status.landed:
             event(f"arming and taking off to {cfg.takeoff_alt_m:.1f} m")
@@ -210,7 +230,9 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
     mission = cfg.mission
     R = mission.capture_radius_m
     sup = Supervisor(target_timeout_s=mission.link.target_timeout_s,
-                     max_time_s=mission.max_time_s)
+                     max_time_s=mission.max_time_s,
+                     target_lost_action=mission.link.target_lost_action,
+                     target_lost_grace_s=mission.link.target_lost_grace_s)
     mode_task: asyncio.Task | None = None
     last_send = -math.inf
     prev_rel = None
@@ -219,6 +241,7 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
     k = 0
     engaged_wall = None
     traj = None
+    fence_hit: str | None = None
 
     last_meas_arrival = None
 
@@ -238,6 +261,10 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
                 await vehicle.start_offboard(3.0)
             elif mode == HOLD:
                 await vehicle.hold(3.0)
+            elif mode == "land":
+                await vehicle.land(3.0)
+            elif mode == "rtl":
+                await vehicle.rtl(3.0)
         except Exception as exc:  # a refusal is normal (PX4 without a stream); retried
             event(f"mode {mode} not accepted: {exc}", 4)
 
@@ -258,6 +285,7 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
             vehicle_age_s=math.inf if tel is None else now - tel.arrival_s,
             target_age_s=math.inf if meas is None else now - meas.arrival_s,
             intercepted=report.intercepted, stop_requested=stop.is_set(),
+            geofence_action=fence_hit,
         ))
         if action.event:
             event(action.event, 6 if not action.finished else 5)
@@ -284,6 +312,9 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
             flight = nav.commanded_flight or nav.flight_from_velocity(ned_to_enu(tel.v_ned_m_s))
             step = nav.step(k, t_eng, p_V, flight, est, ned_to_enu(tel.v_ned_m_s))
             k += 1
+            if step.geofence and fence_hit is None:  # braked at the fence: act next tick
+                fence_hit = mission.geofence.action
+                event(f"geofence: setpoint would leave the fence, {fence_hit}", 4)
             if step.guard_action != "none":
                 report.guard_actions[step.guard_action] = (
                     report.guard_actions.get(step.guard_action, 0) + 1)
@@ -294,7 +325,9 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
             sent_at = loop.time() if sent_at is None else sent_at
             report.setpoints_sent += 1
             report.guidance_steps += 1
-            report.latencies_ms.append(1e3 * (sent_at - tel.arrival_s))
+            latency_ms = 1e3 * (sent_at - tel.arrival_s)
+            report.latencies_ms.append(latency_ms)
+            report.latency_max_ms = max(report.latency_max_ms or latency_ms, latency_ms)
             report.guidance_send_times_s.append(sent_at)
             last_send = now
             rel = est.p_m - p_V
@@ -321,7 +354,7 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
                     "rho": step.rho, "xi_L": step.xi_L, "vartheta_L": step.vartheta_L,
                     "v_cmd": step.v_cmd, "v_setpoint": step.v_setpoint,
                     "limited": [step.limited.speed, step.limited.M1, step.limited.M2],
-                    "law_mode": step.law_mode, "latency_ms": report.latencies_ms[-1],
+                    "law_mode": step.law_mode, "latency_ms": latency_ms,
                     "target_P_diag": None if est.P is None else np.diag(est.P),
                     "C_LOS": step.C_LOS, "gated": nav.gated, "guard": step.guard_action,
                 }, now)

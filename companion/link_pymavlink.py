@@ -51,6 +51,7 @@ from companion.protocol import (
     MavlinkSession,
     SessionError,
 )
+from companion.signing import Signer
 from companion.target_link import TargetSession
 from companion.vehicle_link import (
     LinkError,
@@ -220,7 +221,9 @@ class _UdpShell(asyncio.DatagramProtocol):
             self._transport.close()
         if self._tlog is not None:
             self._tlog.close()
-
+        close_core = getattr(self.core, "close", None)
+        if close_core is not None:
+            close_core()  # persists the signing timestamp
 
 
 class PymavlinkVehicleLink:
@@ -232,17 +235,19 @@ class PymavlinkVehicleLink:
                  component_id: int = COMPANION_COMPONENT_ID,
                  vehicle_system_id: int | None = None, expected_autopilot: str | None = None,
                  tlog_path: str | Path | None = None, telemetry_rate_hz: float | None = None,
-                 ardupilot_hold_mode: str = "LOITER") -> None:
+                 ardupilot_hold_mode: str = "LOITER", signer: Signer | None = None) -> None:
         """``telemetry_rate_hz`` asks the vehicle for LOCAL_POSITION_NED at that rate
         (MAV_CMD_SET_MESSAGE_INTERVAL) on connect; ``ardupilot_hold_mode`` is LOITER or
-        BRAKE (mavlink-notes "Modes")."""
+        BRAKE (mavlink-notes "Modes"); ``signer`` signs the link and requires signed
+        vehicle traffic (:mod:`companion.signing`)."""
         if ardupilot_hold_mode not in ("LOITER", "BRAKE"):
             raise ValueError("ardupilot_hold_mode must be LOITER or BRAKE")
         self._shell = _UdpShell(
             lambda now: MavlinkSession(now_s=now, system_id=system_id,
                                        component_id=component_id,
-                                       vehicle_system_id=vehicle_system_id),
+                                       vehicle_system_id=vehicle_system_id, signer=signer),
             url, self._on_event, tlog_path)
+        self._signed = signer is not None
         self._expected_autopilot = expected_autopilot
         self._telemetry_rate_hz = telemetry_rate_hz
         self._ardupilot_hold = ardupilot_hold_mode
@@ -326,8 +331,13 @@ class PymavlinkVehicleLink:
         ``status`` and ``latest_telemetry()`` are complete when this returns."""
         await self._shell.open()
         deadline = self._shell.now() + timeout_s
-        await self._pulse.wait_until(lambda: self.session.connected, timeout_s, "connect()",
-                                     f"vehicle heartbeat on {self._shell.url}")
+        try:
+            await self._pulse.wait_until(lambda: self.session.connected, timeout_s,
+                                         "connect()", f"vehicle heartbeat on {self._shell.url}")
+        except LinkTimeout as exc:
+            if not self._signed:
+                raise
+            raise LinkTimeout("connect()", self.unauthenticated_summary(timeout_s)) from exc
         session = self.session
         with contextlib.suppress(LinkTimeout):
             await self._pulse.wait_until(
@@ -463,6 +473,14 @@ class PymavlinkVehicleLink:
         self.session.send_statustext(text, severity, now_s=self._shell.now())
         self._shell.service()
 
+    def unauthenticated_summary(self, timeout_s: float) -> str:
+        """Why a signed link saw no vehicle: the signing rejections so far."""
+        rejected = self.counters()["rejected"]
+        assert isinstance(rejected, dict)
+        return (f"no authenticated heartbeat on {self._shell.url} within {timeout_s:.1f} s: "
+                f"{rejected['unsigned']} unsigned / {rejected['bad_signature']} badly signed"
+                f" / {rejected['replayed']} replayed packets")
+
     def counters(self) -> dict[str, object]:
         """cli.md counters; all zero before the socket was opened."""
         core = self._shell.core
@@ -485,9 +503,11 @@ class PymavlinkTargetSource:
                  origin: GeodeticOrigin | Sequence[float] | None = None,
                  target_system_id: int | None = None, system_id: int = DEFAULT_SYSTEM_ID,
                  component_id: int = COMPANION_COMPONENT_ID,
-                 tlog_path: str | Path | None = None, queue_size: int = 256) -> None:
+                 tlog_path: str | Path | None = None, queue_size: int = 256,
+                 signer: Signer | None = None) -> None:
         """``origin`` and ``target_system_id`` default to those of ``link`` (a mission's
-        ``link`` block); one of the two ways must give them."""
+        ``link`` block); one of the two ways must give them. ``signer`` signs the link
+        and requires signed target traffic."""
         if origin is None:
             origin = link.origin if link is not None else None
         if target_system_id is None:
@@ -497,7 +517,7 @@ class PymavlinkTargetSource:
         self._shell = _UdpShell(
             lambda now: TargetSession(origin=origin, target_system_id=target_system_id,
                                       now_s=now, system_id=system_id,
-                                      component_id=component_id),
+                                      component_id=component_id, signer=signer),
             url, self._on_event, tlog_path)
         self._pulse = Pulse()
         self._latest: TargetMeasurement | None = None

@@ -34,6 +34,7 @@ class NavParams:
     speed_m_s: float  # physical commanded speed |v_V|
     Ts: float  # s
     guard: Guard | None = None  # the collision guard (obstacles / map), None: no map
+    fence_m: np.ndarray | None = None  # geofence bounds, ENU [[min xyz], [max xyz]]
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,7 @@ class NavStep:
     vartheta_L_dot: float  # rad/s
     C_LOS: np.ndarray | None = None  # 2x2 covariance of (xi_L, vartheta_L), eqs 39-48 corrected
     guard_action: str = "none"  # obstacles.avoidance ACTIONS, "none" without a map
+    geofence: bool = False  # the step would have left the geofence: braked instead
 
 
 def build_law(spec: GuidanceSpec, negative_speed: bool = False) -> GuidanceLaw:
@@ -80,7 +82,7 @@ def build_law(spec: GuidanceSpec, negative_speed: bool = False) -> GuidanceLaw:
 
 
 def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None,
-               guard: Guard | None = None) -> NavParams:
+               guard: Guard | None = None, fence_m: np.ndarray | None = None) -> NavParams:
     """Parameters of the step for a mission vehicle; ``law`` overrides its own."""
     spec = vehicle.guidance if law is None else GuidanceSpec(
         law=law,
@@ -97,6 +99,7 @@ def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None,
         speed_m_s=vehicle.physical_speed_m_s,
         Ts=Ts,
         guard=guard,
+        fence_m=None if fence_m is None else np.asarray(fence_m, dtype=float),
     )
 
 
@@ -128,6 +131,12 @@ def nav_step(
         decision = params.guard.step(p_V, v_V if v_flown is None else v_flown, flight,
                                      new_flight, params.limits, params.Ts, target.p_m)
         new_flight, guard_action = decision.flight, decision.action
+    fenced = False
+    if params.fence_m is not None and _inside(p_V, params.fence_m) and not _inside(
+            p_V + params.Ts * new_flight.velocity, params.fence_m):
+        # the setpoint would leave the geofence: brake; the caller takes the fence action
+        new_flight, _ = apply_limits(flight, np.zeros(3), params.limits, params.Ts)
+        fenced = True
     v_sp = new_flight.velocity
 
     r = target.p_m - p_V
@@ -152,5 +161,9 @@ def nav_step(
         law=params.law.name, law_mode=cmd.mode, feasible=cmd.feasible,
         v_cmd=cmd.v_cmd, v_setpoint=v_sp, flight=new_flight, limited=flags,
         rho_dot=rho_dot, xi_L_dot=xi_dot, vartheta_L_dot=th_dot, C_LOS=C_LOS,
-        guard_action=guard_action,
+        guard_action=guard_action, geofence=fenced,
     )
+
+
+def _inside(p: np.ndarray, box: np.ndarray) -> bool:
+    return bool(np.all(p >= box[0]) and np.all(p <= box[1]))

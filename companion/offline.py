@@ -52,6 +52,7 @@ class VehicleRun:
     infeasible_steps: int = 0
     steps: list[NavStep] = field(default_factory=list)
     guard_actions: dict[str, int] = field(default_factory=dict)
+    ended: str | None = None  # a failsafe that ended the run (e.g. "geofence_hold")
     positions_m: list[np.ndarray] = field(default_factory=list)  # true, ENU, one per step + 1
 
     def summary(self) -> dict:
@@ -66,6 +67,7 @@ class VehicleRun:
             "path_length_m": round(self.path_length_m, 6),
             "collisions": self.collisions,
             "min_clearance_m": self.min_clearance_m,
+            **({} if self.ended is None else {"failsafe": self.ended}),
         }
 
     @property
@@ -96,8 +98,6 @@ def check_supported(mission: Mission) -> None:
     """Refuse keys whose behaviour is not implemented yet rather than ignore them."""
     if mission.arrival != "independent":
         raise UnsupportedFeature("arrival", "synchronous arrival is not implemented yet")
-    if mission.geofence is not None:
-        raise UnsupportedFeature("geofence", "geofences are not implemented yet")
 
 
 def target_trajectory(mission: Mission) -> TargetTrajectory:
@@ -138,7 +138,8 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
     dyns = []
     occ = occupancy_for(mission) if occupancy is None else occupancy
     for v in mission.vehicles:
-        p = nav_params(v, Ts, law, guard=guard_for(mission, v, occ))
+        fence = None if mission.geofence is None else mission.geofence.bounds_m
+        p = nav_params(v, Ts, law, guard=guard_for(mission, v, occ), fence_m=fence)
         navigators.append(Navigator(p, make_estimator(mission.target.measurement, exact=True,
                                                          kind=estimator)))
         dyns.append(VehicleDynamics(v.limits, v.dynamics.time_constant_s,
@@ -162,7 +163,7 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
     last_sample = -1
     n_flown = 0
     for k in range(K):
-        active = [i for i, r in enumerate(runs) if not r.intercepted]
+        active = [i for i, r in enumerate(runs) if not r.intercepted and r.ended is None]
         if not active:
             break
         t = k * Ts
@@ -186,6 +187,8 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
                 step = nav.step(k, t, state.p_m, state.flight, estimate, state.v_m_s)
                 new_state = advance(state, step.v_setpoint, dt, dyns[i])
                 run.infeasible_steps += not step.feasible
+                if step.geofence:  # the fence action ends this vehicle's engagement
+                    run.ended = f"geofence_{mission.geofence.action}"
                 if step.guard_action != "none":
                     run.guard_actions[step.guard_action] = (
                         run.guard_actions.get(step.guard_action, 0) + 1)

@@ -37,9 +37,14 @@ message, NaN, a message from another system) becomes a ``MessageRejected`` event
 counter and never raises; a caller's mistake (a NaN setpoint, an unknown mode name, a
 command before any vehicle was heard) raises at once.
 
-Signing (mavlink-notes "Message signing") is not implemented yet: the ``unsigned``,
-``bad_signature`` and ``replayed`` counters stay 0 and signed packets are accepted
-without checking their signature.
+Signing (mavlink-notes "Message signing"): with a :class:`companion.signing.Signer`
+(``signer=``, built from the mission's ``link.signing_key``) every packet we send is
+signed and every packet received must carry a valid signature of that key with a fresh
+timestamp. The codec checks each parsed packet itself (:meth:`Signer.check`); failures
+are counted in ``rejected.unsigned``, ``rejected.bad_signature`` or
+``rejected.replayed``, become a ``MessageRejected`` event and never reach a handler, so
+no unauthenticated heartbeat can make a vehicle "connected". Without a signer, signed
+packets are accepted without checking their signature.
 """
 
 from __future__ import annotations
@@ -72,6 +77,7 @@ from companion.events import (
     VehicleTelemetry,
     VehicleTelemetryUpdated,
 )
+from companion.signing import Signer
 
 Addr = Hashable  # whatever the shell passes as a peer address, e.g. ("127.0.0.1", 14540)
 
@@ -167,9 +173,11 @@ class MavlinkCodec:
     Each UDP datagram is parsed on its own: bytes a datagram leaves unparsed (a
     truncated packet) are dropped with it, so they cannot corrupt the next datagram.
     Packing does what ``MAVLink.send`` does without its ``file``: pack, bump ``seq``.
+    With a ``signer``, packing signs and :meth:`authenticate` checks each parsed packet.
     """
 
-    def __init__(self, system_id: int, component_id: int) -> None:
+    def __init__(self, system_id: int, component_id: int, signer: Signer | None = None,
+                 ) -> None:
         if not (1 <= system_id <= 255 and 0 <= component_id <= 255):
             raise ValueError(f"bad MAVLink identity {system_id}/{component_id}")
         self.system_id = system_id
@@ -177,6 +185,20 @@ class MavlinkCodec:
         self._tx = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._rx = self._new_parser()
         self.counters = LinkCounters()
+        self.signer = signer
+        if signer is not None:
+            signer.attach(self._tx)
+
+    def authenticate(self, m: mavlink2.MAVLink_message) -> str | None:
+        """The ``rejected`` reason of a parsed message under signing, None if good."""
+        if self.signer is None:
+            return None
+        return self.signer.check(m.get_msgbuf())
+
+    def close(self) -> None:
+        """Persist the signing timestamp (if signing)."""
+        if self.signer is not None:
+            self.signer.close()
 
     @staticmethod
     def _new_parser() -> mavlink2.MAVLink:
@@ -206,6 +228,8 @@ class MavlinkCodec:
         return good, bad
 
     def pack(self, msg: mavlink2.MAVLink_message) -> bytes:
+        if self.signer is not None:
+            self.signer.before_pack(self._tx)
         buf = msg.pack(self._tx)
         self._tx.seq = (self._tx.seq + 1) % 256
         return bytes(buf)
@@ -268,9 +292,11 @@ class MavlinkSession:
 
     def __init__(self, *, now_s: float = 0.0, system_id: int = DEFAULT_SYSTEM_ID,
                  component_id: int = COMPANION_COMPONENT_ID,
-                 vehicle_system_id: int | None = None) -> None:
-        """``vehicle_system_id`` restricts discovery to that system (None: the first)."""
-        self._codec = MavlinkCodec(system_id, component_id)
+                 vehicle_system_id: int | None = None, signer: Signer | None = None,
+                 ) -> None:
+        """``vehicle_system_id`` restricts discovery to that system (None: the first);
+        ``signer`` makes the link signed (see the module docstring)."""
+        self._codec = MavlinkCodec(system_id, component_id, signer)
         self._start_s = float(now_s)
         self._events = EventQueue()
         self._out: list[tuple[bytes, Addr | None]] = []
@@ -287,6 +313,7 @@ class MavlinkSession:
         self.vehicle_type: int = mavlink2.MAV_TYPE_QUADROTOR
         self.connected = False
         self.last_heartbeat_s: float | None = None
+        self.last_traffic_s: float | None = None  # last message of any kind from the vehicle
         self.mode: str | None = None
         self.mode_raw: str | None = None
         self.armed = False
@@ -303,7 +330,15 @@ class MavlinkSession:
         if bad is not None:
             self._reject("malformed", bad)
         for m in messages:
-            self._dispatch(m, addr, now_s)
+            reason = self._codec.authenticate(m)
+            if reason is not None:
+                self._reject(reason, "signing", m)
+            else:
+                self._dispatch(m, addr, now_s)
+
+    def close(self) -> None:
+        """Persist the signing timestamp; the session must not be used afterwards."""
+        self._codec.close()
 
     def datagrams_to_send(self, now_s: float) -> list[tuple[bytes, Addr | None]]:
         """Run due timers, then hand over queued packets with their destination.
@@ -319,7 +354,7 @@ class MavlinkSession:
         """The ``now_s`` at which :meth:`handle_timer` next has something to do."""
         t = self._next_heartbeat_s
         if self.connected and self.last_heartbeat_s is not None:
-            t = min(t, self.last_heartbeat_s + HEARTBEAT_TIMEOUT_S)
+            t = min(t, self._alive_s() + HEARTBEAT_TIMEOUT_S)
         for p in (*self._commands.values(), *self._params.values()):
             t = min(t, p.next_s)
         return t
@@ -337,7 +372,7 @@ class MavlinkSession:
             self._next_heartbeat_s = max(self._next_heartbeat_s + HEARTBEAT_PERIOD_S,
                                          now_s + 0.5 * HEARTBEAT_PERIOD_S)
         if (self.connected and self.last_heartbeat_s is not None
-                and now_s >= self.last_heartbeat_s + HEARTBEAT_TIMEOUT_S):
+                and now_s >= self._alive_s() + HEARTBEAT_TIMEOUT_S):
             self.connected = False
             self._events.put(HeartbeatLost(self.vehicle_system or 0,
                                            now_s - self.last_heartbeat_s))
@@ -565,11 +600,19 @@ class MavlinkSession:
             else:
                 self._reject("gated", "not from the tracked vehicle", m)
             return
+        self.last_traffic_s = now_s  # any authenticated vehicle message keeps the link
         handler = _HANDLERS.get(kind)
         if handler is None:
             self._accept()  # well-formed vehicle traffic we have no use for
         else:
             handler(self, m, now_s)
+
+    def _alive_s(self) -> float:
+        """Last sign of life: a heartbeat or, once connected by one, any message of the
+        vehicle. A lossy link (30 % loss drops three 1 Hz heartbeats in a row every
+        half-minute) keeps the link while 50 Hz telemetry gets through."""
+        assert self.last_heartbeat_s is not None
+        return max(self.last_heartbeat_s, self.last_traffic_s or -math.inf)
 
     def _may_become_vehicle(self, m: mavlink2.MAVLink_message) -> bool:
         sys_id = m.get_srcSystem()

@@ -113,14 +113,22 @@ async def demo_engagement(mission: Mission, *, autopilot: str = "px4",
                           faults=None, stop: asyncio.Event | None = None,
                           rate_hz: float | None = None,
                           on_harness=None, start: str = "air",
-                          takeoff_alt_m: float | None = None) -> tuple[RunReport, dict]:
+                          takeoff_alt_m: float | None = None,
+                          signing_state_path: Path | str | None = "default",
+                          harness_signing_key: bytes | None = None,
+                          harness_unsigned: bool = False,
+                          connect_timeout_s: float = 30.0) -> tuple[RunReport, dict]:
     """Harness + companion on free loopback ports, in this event loop.
 
     ``on_harness(harness)`` is called once the harness's sockets are open (tests use it
-    to watch the simulated vehicle or to take it over as a pilot would)."""
+    to watch the simulated vehicle or to take it over as a pilot would). Both sides
+    sign with the mission's ``link.signing_key`` when it has one;
+    ``harness_signing_key`` / ``harness_unsigned`` make the harness a peer with another
+    key or none, and ``signing_state_path`` is the companion's timestamp file
+    (``"default"``: ``companion.signing.DEFAULT_STATE_PATH``)."""
     from companion.offline import initial_state, target_trajectory
     from sitl_harness.faults import FaultConfig
-    from sitl_harness.server import run_sitl
+    from sitl_harness.server import SitlOptions, run_sitl
 
     vport, tport = _free_udp_port(), _free_udp_port()
     traj = target_trajectory(mission)
@@ -132,17 +140,22 @@ async def demo_engagement(mission: Mission, *, autopilot: str = "px4",
             on_harness(harness)
         ready.set()
 
-    sitl = asyncio.create_task(run_sitl(
-        mission, traj, init, autopilot=autopilot,
-        vehicle_url=f"udpout://127.0.0.1:{vport}", target_url=f"udpout://127.0.0.1:{tport}",
-        start=start, target_start="offboard", faults=faults or FaultConfig(),
-        ready=harness_ready, stop=sitl_stop))
+    options = SitlOptions(
+        autopilot=autopilot, vehicle_url=f"udpout://127.0.0.1:{vport}",
+        target_url=f"udpout://127.0.0.1:{tport}", start=start, target_start="offboard",
+        faults=faults or FaultConfig(), signing_key=harness_signing_key,
+        unsigned=harness_unsigned)
+    sitl = asyncio.create_task(run_sitl(mission, traj, init, options=options,
+                                        ready=harness_ready, stop=sitl_stop))
     try:
         await asyncio.wait_for(ready.wait(), 10.0)
         cfg = RunConfig(mission=mission, vehicle_url=f"udpin://127.0.0.1:{vport}",
                         target_url=f"udpin://127.0.0.1:{tport}", backend=backend,
                         rate_hz=rate_hz or mission.link.setpoint_rate_hz, log_dir=log_dir,
-                        takeoff_alt_m=takeoff_alt_m)
+                        takeoff_alt_m=takeoff_alt_m, connect_timeout_s=connect_timeout_s)
+        if signing_state_path != "default":
+            cfg.signing_state_path = None if signing_state_path is None else Path(
+                signing_state_path)
         report = await run_companion(cfg, stop)
     finally:
         sitl_stop.set()

@@ -11,10 +11,13 @@ guidance setpoints), ``target_lost`` (zero velocity for ``zero_hold_s``, then th
 autopilot's hold mode; back to ``prime`` when target data returns), ``done``.
 
 Failsafes (each ends in a commanded hold or hands the vehicle to the pilot):
-target data older than ``target_timeout_s`` -> hold, resume when it returns; vehicle
+target data older than ``target_timeout_s`` -> hold, resume when it returns, and after
+``target_lost_grace_s`` more of silence ``target_lost_action`` (``land`` / ``rtl``:
+the autopilot's own mode takes the vehicle, the run ends; ``hold``: keep holding); vehicle
 heartbeat lost -> stop commanding and report; the pilot switches out of
 OFFBOARD / GUIDED -> stop commanding, never fight the pilot; intercept, ``max_time`` or a
-signal -> hold and finish.
+signal -> hold and finish; a setpoint refused at the geofence -> the fence action
+(hold / land / rtl) and finish.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ class Inputs:
     target_age_s: float  # since the last target measurement (inf if none)
     intercepted: bool = False
     stop_requested: bool = False  # SIGINT / SIGTERM
+    geofence_action: str | None = None  # a step was refused at the fence: hold|land|rtl
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,8 @@ class Supervisor:
     mode_retry_s: float = 1.0
     offboard_timeout_s: float = 10.0
     max_time_s: float = math.inf
+    target_lost_action: str = "hold"  # hold | land | rtl (mission link.target_lost_action)
+    target_lost_grace_s: float = 10.0  # more silence after target_timeout before it
     phase: str = "prime"
     engaged_at_s: float | None = None  # first entry into engage: the engagement's t = 0
     events: list[tuple[float, str]] = field(default_factory=list)
@@ -94,6 +100,12 @@ class Supervisor:
             return self._finish(now, "stopped_by_signal", hold=True)
         if inp.intercepted:
             return self._finish(now, "intercepted", hold=True)
+        if inp.geofence_action is not None:
+            act = self._finish(now, f"geofence_{inp.geofence_action}", hold=True)
+            if inp.geofence_action != HOLD:
+                act = Action(send="zero", request_mode=inp.geofence_action, event=act.event,
+                             finished=True)
+            return act
         if self.engaged_at_s is not None and now - self.engaged_at_s >= self.max_time_s:
             return self._finish(now, "max_time", hold=True)
         target_fresh = inp.target_age_s <= self.target_timeout_s
@@ -116,6 +128,15 @@ class Supervisor:
             if target_fresh and inp.vehicle_age_s <= self.target_timeout_s:
                 ev = self._enter("prime", now, "target_regained: resuming")
                 return Action(send="zero", event=ev)
+            if (self.target_lost_action != HOLD and not target_fresh
+                    and in_phase >= self.target_lost_grace_s):
+                # the grace ran out: hand the vehicle to the autopilot's land / RTL
+                action = self.target_lost_action
+                self.outcome = f"target_lost_{action}"
+                ev = self._enter("done", now, f"target_lost: {action} after "
+                                              f"{self.target_lost_grace_s:g} s grace")
+                self._last_mode_request_s = -math.inf
+                return Action(request_mode=action, event=ev, finished=True)
             if inp.mode == OFFBOARD:
                 if in_phase < self.zero_hold_s:
                     return Action(send="zero")

@@ -13,9 +13,11 @@ Follows mavlink-notes.md "Target telemetry":
   in cm/s NED, ``alt`` in mm AMSL, stamped with ``time_boot_ms``.
 
 Messages from any other system id are ignored and counted as ``gated``; NaN, inf or
-impossible values count as ``invalid_values``; broken packets as ``malformed``. None of
-these raise. The session also sends our heartbeat at 1 Hz, so that a target source
-listening with ``udpin`` learns where we are.
+impossible values count as ``invalid_values``; broken packets as ``malformed``; with a
+``signer`` (MAVLink 2 signing, :mod:`companion.signing`) unsigned, badly signed and
+replayed packets count as ``unsigned``, ``bad_signature`` and ``replayed`` and never
+become a measurement. None of these raise. The session also sends our heartbeat at
+1 Hz, so that a target source listening with ``udpin`` learns where we are.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from companion.protocol import (
     EventQueue,
     MavlinkCodec,
 )
+from companion.signing import Signer
 from guidance.frames import ned_to_enu
 from guidance.geodesy import GeodeticOrigin
 
@@ -65,13 +68,14 @@ class TargetSession:
 
     def __init__(self, *, origin: GeodeticOrigin | Sequence[float], target_system_id: int,
                  now_s: float = 0.0, system_id: int = DEFAULT_SYSTEM_ID,
-                 component_id: int = COMPANION_COMPONENT_ID) -> None:
+                 component_id: int = COMPANION_COMPONENT_ID, signer: Signer | None = None,
+                 ) -> None:
         if not 1 <= target_system_id <= 255:
             raise ValueError(f"target_system_id must be 1..255, got {target_system_id}")
         self.origin = origin if isinstance(origin, GeodeticOrigin) else GeodeticOrigin(
             *(float(x) for x in origin))
         self.target_system_id = target_system_id
-        self._codec = MavlinkCodec(system_id, component_id)
+        self._codec = MavlinkCodec(system_id, component_id, signer)
         self._events = EventQueue()
         self._out: list[tuple[bytes, Addr | None]] = []
         self._next_heartbeat_s = float(now_s)
@@ -87,7 +91,15 @@ class TargetSession:
         if bad is not None:
             self._reject("malformed", bad)
         for m in messages:
-            self._dispatch(m, addr, now_s)
+            reason = self._codec.authenticate(m)
+            if reason is not None:
+                self._reject(reason, "signing", m)
+            else:
+                self._dispatch(m, addr, now_s)
+
+    def close(self) -> None:
+        """Persist the signing timestamp; the session must not be used afterwards."""
+        self._codec.close()
 
     def datagrams_to_send(self, now_s: float) -> list[tuple[bytes, Addr | None]]:
         self.handle_timer(now_s)

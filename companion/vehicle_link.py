@@ -34,6 +34,7 @@ from companion.events import TargetMeasurement, VehicleTelemetry
 
 if TYPE_CHECKING:
     from companion.mission_model import LinkSpec
+    from companion.signing import Signer
 
 __all__ = [
     "BACKENDS",
@@ -209,14 +210,23 @@ def takeoff_tolerance_m(alt_m: float) -> float:
 
 def create_vehicle_link(link: LinkSpec, *, backend: str | None = None,
                         url: str | None = None, tlog_path: str | Path | None = None,
-                        system_id: int = 245) -> VehicleLink:
-    """The vehicle link a mission's ``link`` block asks for (``backend`` overrides it)."""
+                        system_id: int = 245, signer: Signer | None = None) -> VehicleLink:
+    """The vehicle link a mission's ``link`` block asks for (``backend`` overrides it).
+
+    ``signer`` (:func:`companion.signing.link_signers`) signs the link; a mission with
+    a ``link.signing_key`` needs one, and the MAVSDK backend cannot sign here."""
     name = backend or link.backend
+    if link.signing_key is not None and signer is None:
+        raise ValueError("the mission has link.signing_key: pass a signer "
+                         "(companion.signing.link_signers)")
     if name == "pymavlink":
         from companion.link_pymavlink import PymavlinkVehicleLink
 
         return PymavlinkVehicleLink(url or link.vehicle_url, system_id=system_id,
-                                    tlog_path=tlog_path)
+                                    tlog_path=tlog_path, signer=signer)
+    if signer is not None:
+        raise ValueError(f"MAVLink signing is not supported with the {name!r} backend; "
+                         "use pymavlink")
     if name == "mavsdk":
         from companion.link_mavsdk import MavsdkVehicleLink
 
@@ -226,13 +236,17 @@ def create_vehicle_link(link: LinkSpec, *, backend: str | None = None,
 
 def create_target_source(link: LinkSpec, *, url: str | None = None,
                          tlog_path: str | Path | None = None,
-                         system_id: int = 245) -> TargetSource:
-    """The target telemetry source of a mission's ``link`` block (always pymavlink)."""
+                         system_id: int = 245, signer: Signer | None = None) -> TargetSource:
+    """The target telemetry source of a mission's ``link`` block (always pymavlink);
+    ``signer`` as for :func:`create_vehicle_link`."""
     from companion.link_pymavlink import PymavlinkTargetSource
 
+    if link.signing_key is not None and signer is None:
+        raise ValueError("the mission has link.signing_key: pass a signer "
+                         "(companion.signing.link_signers)")
     return PymavlinkTargetSource(url or link.target_url, origin=link.origin,
                                  target_system_id=link.target_system_id,
-                                 system_id=system_id, tlog_path=tlog_path)
+                                 system_id=system_id, tlog_path=tlog_path, signer=signer)
 
 
 class Pulse:

@@ -35,6 +35,7 @@ import json
 import math
 import signal
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -76,6 +77,10 @@ class SitlOptions:
     target_message: str = "follow_target"  # | "global_position_int"
     tick_hz: float = 200.0
     time_scale: float = 1.0
+    # MAVLink 2 signing of both wires: None takes the mission's link.signing_key;
+    # unsigned=True turns signing off whatever the mission says (tests of a bad peer)
+    signing_key: bytes | None = field(default=None, repr=False)
+    unsigned: bool = False
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
@@ -88,6 +93,25 @@ class SitlOptions:
             raise ValueError("tick_hz and time_scale must be > 0")
         parse_url(self.vehicle_url)
         parse_url(self.target_url)
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise ValueError("signing_key must be 32 bytes")
+
+    def key_for(self, mission: Any) -> bytes | None:
+        """The signing key the wires use (never printed)."""
+        if self.unsigned:
+            return None
+        return self.signing_key or getattr(mission.link, "signing_key", None)
+
+
+_SIGNING_EPOCH_S = 1_420_070_400  # 2015-01-01 UTC; signing time is in 10 us units
+
+
+def _signing_now() -> int:
+    return int((time.time() - _SIGNING_EPOCH_S) * 100_000)
+
+
+def _is_signature_reject(msg: mavlink.MAVLink_message) -> bool:
+    return msg.get_type() == "BAD_DATA" and "signature" in str(getattr(msg, "reason", ""))
 
 
 def _dynamics(mission: Any, opts: SitlOptions) -> tuple[float, float | None]:
@@ -107,14 +131,28 @@ def _dynamics(mission: Any, opts: SitlOptions) -> tuple[float, float | None]:
 
 
 class _Wire:
-    """One link: socket, parser, packer and the faults of each direction."""
+    """One link: socket, parser, packer and the faults of each direction.
+
+    With a signing key the packer signs (timestamp ``max(now, last + 1)`` set before
+    every packet) and the parser uses pymavlink's own check (no unsigned packet is
+    accepted); what it refuses arrives as BAD_DATA and is counted in ``auth_rejected``.
+    The harness does not persist its timestamps: it is a simulator started afresh.
+    """
 
     def __init__(self, name: str, endpoint: Endpoint, system_id: int, component_id: int,
-                 faults: FaultConfig, stream_base: int) -> None:
+                 faults: FaultConfig, stream_base: int, signing_key: bytes | None = None,
+                 ) -> None:
         self.name = name
         self.endpoint = endpoint
         self.udp: UdpLink | None = None
+        self._key = signing_key
         self.packer = mavlink.MAVLink(None, system_id, component_id)
+        if signing_key is not None:
+            self.packer.signing.secret_key = signing_key
+            self.packer.signing.sign_outgoing = True
+            self.packer.signing.link_id = 0
+        self._last_ts = 0
+        self.auth_rejected = 0
         self.parser = self._new_parser()
         self.fault_out = FaultInjector(faults, stream_base, mavlink_message_id)
         self.fault_in = FaultInjector(faults, stream_base + 1, mavlink_message_id)
@@ -122,13 +160,24 @@ class _Wire:
         self.truncated = 0
         self.parse_errors = 0
 
-    @staticmethod
-    def _new_parser() -> mavlink.MAVLink:
+    def _new_parser(self) -> mavlink.MAVLink:
         p = mavlink.MAVLink(None, 0, 0)
         p.robust_parsing = True
+        if self._key is not None:
+            p.signing.secret_key = self._key
+            p.signing.timestamp = _signing_now()  # new streams > 1 min behind: refused
+            old = getattr(self, "parser", None)
+            if old is not None:  # keep the streams' last timestamps across a reset
+                p.signing.stream_timestamps = old.signing.stream_timestamps
         return p
 
     def parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        msgs = self._parse(data)
+        if self._key is not None:
+            self.auth_rejected += sum(1 for m in msgs if _is_signature_reject(m))
+        return msgs
+
+    def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         self.datagrams_in += 1
         try:
             msgs = self.parser.parse_buffer(data) or []
@@ -143,6 +192,9 @@ class _Wire:
         return msgs
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        if self._key is not None:
+            self._last_ts = max(_signing_now(), self._last_ts + 1)
+            self.packer.signing.timestamp = self._last_ts
         buf = msg.pack(self.packer)
         self.packer.seq = (self.packer.seq + 1) % 256
         return buf
@@ -176,8 +228,11 @@ class SitlHarness:
             TargetPublisherConfig(system_id=target_id, message=o.target_message,
                                   target_start=o.target_start, origin=origin,
                                   dropouts_s=o.faults.target_dropouts))
-        self._vehicle = _Wire("vehicle", parse_url(o.vehicle_url), o.system_id, 1, o.faults, 0)
-        self._target = _Wire("target", parse_url(o.target_url), target_id, 1, o.faults, 2)
+        key = o.key_for(mission)
+        self.signed = key is not None
+        self._vehicle = _Wire("vehicle", parse_url(o.vehicle_url), o.system_id, 1, o.faults, 0,
+                              key)
+        self._target = _Wire("target", parse_url(o.target_url), target_id, 1, o.faults, 2, key)
         self._pending: list[tuple[float, int, str, _Wire, bytes]] = []
         self._seq = 0
         self._dropped_pending = 0
@@ -306,6 +361,7 @@ class SitlHarness:
                 "url": w.endpoint.url,
                 "socket": asdict(w.udp.counters) if w.udp is not None else None,
                 "datagrams_parsed": w.datagrams_in, "truncated": w.truncated,
+                "signed": self.signed, "auth_rejected": w.auth_rejected,
                 "faults_out": asdict(w.fault_out.counters),
                 "faults_in": asdict(w.fault_in.counters),
             }

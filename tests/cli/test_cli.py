@@ -174,11 +174,10 @@ def test_unreadable_file_and_bad_flag_exit_2(tmp_path):
 
 def test_feature_not_yet_supported_is_refused_not_ignored(tmp_path):
     path = tmp_path / "obst.yaml"
-    path.write_text((MISSIONS / "demo.yaml").read_text()
-                    + "geofence:\n  bounds: [[-10, -10, 0], [300, 300, 100]]\n")
+    path.write_text((MISSIONS / "demo.yaml").read_text() + "arrival: synchronous\n")
     run("validate", str(path))  # a valid mission ...
     proc = run("simulate", str(path), check_rc=2)  # ... that is not flown with the key ignored
-    assert "geofence" in proc.stderr
+    assert "arrival" in proc.stderr
 
 
 def test_help_for_every_subcommand():

@@ -190,3 +190,48 @@ def test_stop_request_commands_hold():
     assert report.outcome == "stopped_by_signal"
     assert ap.mode == "LOITER"
     assert np.linalg.norm(ap.velocity_enu) < 13.0
+
+
+@pytest.mark.timeout(120)
+def test_target_lost_action_land_over_mavlink():
+    """``link.target_lost_action: land``: the target goes silent for good; after the
+    timeout the vehicle holds, after the grace the companion commands LAND, says so, and
+    the harness's vehicle lands."""
+    text = SHORT + "link:\n  target_lost_action: land\n  target_lost_grace: 2.0\n"
+    mission = parse_mission_text(text, "<land>")
+    box = {}
+    report, _ = run(demo_engagement(
+        mission, faults=FaultConfig(target_dropouts=((3.0, 1e9),)),
+        on_harness=lambda h: box.setdefault("h", h)))
+    assert report.outcome == "target_lost_land", report.summary()
+    assert any("land" in f for f in report.failsafes), report.failsafes
+    assert box["h"].autopilot.mode in ("LAND", "AUTO.LAND") or \
+        box["h"].autopilot.landed_state != "in_air", box["h"].autopilot.mode
+
+
+FENCE = "geofence:\n  bounds: [[-10, -10, 0], [60, 60, 80]]\n  action: {action}\n"
+
+
+def test_geofence_offline_stops_at_the_fence():
+    from companion.offline import simulate
+
+    res = simulate(parse_mission_text(SHORT + FENCE.format(action="hold"), "<fence>"))
+    run_ = res.vehicles[0]
+    assert run_.ended == "geofence_hold" and not run_.intercepted
+    assert run_.summary()["failsafe"] == "geofence_hold"
+    p = np.array(run_.positions_m)
+    assert np.all(p <= [60.0, 60.0, 80.0]) and np.all(p >= [-10.0, -10.0, 0.0])
+    free = simulate(short_mission()).vehicles[0]  # control: without the fence it leaves
+    assert free.intercepted and np.max(np.array(free.positions_m)[:, 0]) > 60.0
+
+
+@pytest.mark.parametrize("action", ["hold", "rtl"])
+def test_geofence_over_mavlink_takes_the_fence_action(action):
+    mission = parse_mission_text(SHORT + FENCE.format(action=action), "<fence>")
+    box = {}
+    report, _ = run(demo_engagement(mission, on_harness=lambda h: box.setdefault("h", h)))
+    assert report.outcome == f"geofence_{action}", report.summary()
+    assert any(f.startswith("geofence") for f in report.failsafes), report.failsafes
+    p = np.array(list(report.positions_enu))
+    assert np.all(p[:, :2] <= 60.0 + 1.0), p[:, :2].max(axis=0)  # stopped at the fence
+    assert box["h"].autopilot.mode == {"hold": "LOITER", "rtl": "RTL"}[action]

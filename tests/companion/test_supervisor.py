@@ -102,3 +102,31 @@ def test_signal_intercept_and_max_time_end_in_hold():
     drive(sup, 4.0, t0=1.5, mode="offboard")
     assert sup.outcome == "max_time"
     assert math.isclose(sup.events[-1][0], 3.5, abs_tol=TICK)
+
+
+def test_target_lost_action_land_after_the_grace():
+    sup = engaged_supervisor()
+    sup.target_lost_action, sup.target_lost_grace_s = "land", 2.0
+    acts = drive(sup, 2.0, t0=1.6, mode="offboard", target_age_s=1.5)  # lost at 1.6
+    assert acts[0][1].event.startswith("target_lost")
+    acts = drive(sup, 3.5, t0=2.0, mode="hold", target_age_s=2.5)  # holding, in grace
+    assert not any(a.finished for _, a in acts)
+    acts = drive(sup, 4.0, t0=3.5, mode="hold", target_age_s=4.0)
+    done = [(t, a) for t, a in acts if a.finished]
+    assert done and done[0][0] >= 1.6 + 2.0 - 1e-9
+    assert done[0][1].request_mode == "land" and "land" in done[0][1].event
+    assert sup.outcome == "target_lost_land"
+
+
+def test_target_lost_action_hold_keeps_holding_and_data_in_grace_resumes():
+    sup = engaged_supervisor()
+    sup.target_lost_grace_s = 1.0  # action hold: the grace changes nothing
+    drive(sup, 2.0, t0=1.6, mode="offboard", target_age_s=1.5)
+    acts = drive(sup, 6.0, t0=2.0, mode="hold", target_age_s=5.0)
+    assert not any(a.finished for _, a in acts) and sup.phase == "target_lost"
+    rtl = engaged_supervisor()
+    rtl.target_lost_action, rtl.target_lost_grace_s = "rtl", 3.0
+    drive(rtl, 2.0, t0=1.6, mode="offboard", target_age_s=1.5)
+    acts = drive(rtl, 3.0, t0=2.0, mode="hold", target_age_s=2.0)
+    acts = drive(rtl, 3.2, t0=3.0, mode="hold", target_age_s=0.05)  # back within the grace
+    assert acts[0][1].event.startswith("target_regained") and rtl.outcome is None

@@ -31,6 +31,7 @@ target:
   flight_path_angle: "-k*pi/3 + k*pi/130 - (k*pi/170)**2"
   heading: "-pi/7 - k*pi/110 - (k*pi/110)**2"
 obstacles:
+  - sphere: {center: [345, 333, -228], radius: 45}   # 8 s in, before paths can diverge
   - sphere: {center: [1118, 1036, -616], radius: 40}
   - sphere: {center: [1700, 1560, -700], radius: 30}
   - sphere: {center: [2350, 2050, -130], radius: 60}
