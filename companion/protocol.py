@@ -287,7 +287,52 @@ class SessionStatus:
     since_heartbeat_s: float | None
 
 
-class MavlinkSession:
+class DatagramSession:
+    """What every session does with datagrams, whatever it listens to: decode with its
+    :class:`MavlinkCodec`, authenticate under signing, count and report what it
+    refuses, and hand the rest to the subclass's ``_dispatch(m, addr, now_s)``.
+    Subclasses set ``self._codec`` and ``self._events``."""
+
+    _codec: MavlinkCodec
+    _events: EventQueue
+
+    def receive_datagram(self, data: bytes, addr: Addr | None, now_s: float) -> None:
+        """Feed one UDP datagram. Never raises on its content."""
+        messages, bad = self._codec.decode(data)
+        if bad is not None:
+            self._reject("malformed", bad)
+        for m in messages:
+            reason = self._codec.authenticate(m)
+            if reason is not None:
+                self._reject(reason, "signing", m)
+            else:
+                self._dispatch(m, addr, now_s)
+
+    def close(self) -> None:
+        """Persist the signing timestamp; the session must not be used afterwards."""
+        self._codec.close()
+
+    def next_event(self) -> Event | None:
+        return self._events.get()
+
+    def counters(self) -> dict[str, object]:
+        """cli.md ``link`` counters: ``received`` and ``rejected{...}``."""
+        return self._codec.counters.as_dict()
+
+    def _dispatch(self, m: mavlink2.MAVLink_message, addr: Addr | None, now_s: float) -> None:
+        raise NotImplementedError
+
+    def _reject(self, reason: str, detail: str = "", m: mavlink2.MAVLink_message | None = None,
+                ) -> None:
+        self._codec.counters.rejected[reason] += 1
+        if m is None:
+            self._events.put(MessageRejected(reason, detail))
+        else:
+            self._events.put(MessageRejected(reason, detail, m.get_type(), m.get_srcSystem(),
+                                             m.get_srcComponent()))
+
+
+class MavlinkSession(DatagramSession):
     """The protocol core of the vehicle link. See the module docstring."""
 
     def __init__(self, *, now_s: float = 0.0, system_id: int = DEFAULT_SYSTEM_ID,
@@ -323,22 +368,7 @@ class MavlinkSession:
         self.last_setpoint_s: float | None = None
 
     # ------------------------------------------------------------------ the four verbs
-
-    def receive_datagram(self, data: bytes, addr: Addr | None, now_s: float) -> None:
-        """Feed one UDP datagram. Never raises on its content."""
-        messages, bad = self._codec.decode(data)
-        if bad is not None:
-            self._reject("malformed", bad)
-        for m in messages:
-            reason = self._codec.authenticate(m)
-            if reason is not None:
-                self._reject(reason, "signing", m)
-            else:
-                self._dispatch(m, addr, now_s)
-
-    def close(self) -> None:
-        """Persist the signing timestamp; the session must not be used afterwards."""
-        self._codec.close()
+    # (receive_datagram, next_event: DatagramSession)
 
     def datagrams_to_send(self, now_s: float) -> list[tuple[bytes, Addr | None]]:
         """Run due timers, then hand over queued packets with their destination.
@@ -358,9 +388,6 @@ class MavlinkSession:
         for p in (*self._commands.values(), *self._params.values()):
             t = min(t, p.next_s)
         return t
-
-    def next_event(self) -> Event | None:
-        return self._events.get()
 
     def handle_timer(self, now_s: float) -> None:
         """Heartbeat out, heartbeat loss, command and parameter retries."""
@@ -411,10 +438,6 @@ class MavlinkSession:
         since = None if self.last_heartbeat_s is None else now_s - self.last_heartbeat_s
         return SessionStatus(self.connected, self.vehicle_system, self.autopilot, self.mode,
                              self.mode_raw, self.armed, self.landed_state, since)
-
-    def counters(self) -> dict[str, object]:
-        """cli.md ``link`` counters: ``received`` and ``rejected{...}``."""
-        return self._codec.counters.as_dict()
 
     @property
     def events_dropped(self) -> int:
@@ -567,15 +590,6 @@ class MavlinkSession:
     def _send_param_set(self, p: _PendingParam) -> None:
         self._queue(mavlink2.MAVLink_param_set_message(
             p.target[0], p.target[1], p.name.encode("ascii"), p.value, p.param_type))
-
-    def _reject(self, reason: str, detail: str = "", m: mavlink2.MAVLink_message | None = None,
-                ) -> None:
-        self._codec.counters.rejected[reason] += 1
-        if m is None:
-            self._events.put(MessageRejected(reason, detail))
-        else:
-            self._events.put(MessageRejected(reason, detail, m.get_type(), m.get_srcSystem(),
-                                             m.get_srcComponent()))
 
     def _accept(self) -> None:
         self._codec.counters.received += 1

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.events import Event, MessageRejected, TargetMeasured, TargetMeasurement
+from companion.events import TargetMeasured, TargetMeasurement
 from companion.protocol import (
     COMPANION_COMPONENT_ID,
     DEFAULT_SYSTEM_ID,
@@ -36,6 +36,7 @@ from companion.protocol import (
     MAX_POSITION_M,
     MAX_SPEED_M_S,
     Addr,
+    DatagramSession,
     EventQueue,
     MavlinkCodec,
 )
@@ -58,7 +59,7 @@ class _Invalid(Exception):
     """Internal: the message carries values we cannot use."""
 
 
-class TargetSession:
+class TargetSession(DatagramSession):
     """Decode the target source's datagrams into :class:`TargetMeasurement` records.
 
     Same verbs as :class:`companion.protocol.MavlinkSession`:
@@ -86,21 +87,6 @@ class TargetSession:
 
     # ------------------------------------------------------------------ verbs
 
-    def receive_datagram(self, data: bytes, addr: Addr | None, now_s: float) -> None:
-        messages, bad = self._codec.decode(data)
-        if bad is not None:
-            self._reject("malformed", bad)
-        for m in messages:
-            reason = self._codec.authenticate(m)
-            if reason is not None:
-                self._reject(reason, "signing", m)
-            else:
-                self._dispatch(m, addr, now_s)
-
-    def close(self) -> None:
-        """Persist the signing timestamp; the session must not be used afterwards."""
-        self._codec.close()
-
     def datagrams_to_send(self, now_s: float) -> list[tuple[bytes, Addr | None]]:
         self.handle_timer(now_s)
         out, self._out = self._out, []
@@ -118,22 +104,7 @@ class TargetSession:
             self._next_heartbeat_s = max(self._next_heartbeat_s + HEARTBEAT_PERIOD_S,
                                          now_s + 0.5 * HEARTBEAT_PERIOD_S)
 
-    def next_event(self) -> Event | None:
-        return self._events.get()
-
-    def counters(self) -> dict[str, object]:
-        return self._codec.counters.as_dict()
-
     # ------------------------------------------------------------------ decoding
-
-    def _reject(self, reason: str, detail: str, m: mavlink2.MAVLink_message | None = None,
-                ) -> None:
-        self._codec.counters.rejected[reason] += 1
-        if m is None:
-            self._events.put(MessageRejected(reason, detail))
-        else:
-            self._events.put(MessageRejected(reason, detail, m.get_type(), m.get_srcSystem(),
-                                             m.get_srcComponent()))
 
     def _dispatch(self, m: mavlink2.MAVLink_message, addr: Addr | None, now_s: float) -> None:
         if m.get_srcSystem() != self.target_system_id:
