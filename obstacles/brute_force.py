@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from obstacles.cell_map import CellMap
 from obstacles.decomposition import CellDecomposition
 
 
@@ -138,31 +139,14 @@ def nearest_lattice_point(p_m: Any, free_boxes_m: np.ndarray,
     return c[int(np.argmin(d2))].copy()
 
 
-class BruteForceMap:
+class BruteForceMap(CellMap):
     """:class:`obstacles.occupancy.OccupancyMap` by brute force over all cells."""
 
     name = "brute_force"
 
     def __init__(self, decomp: CellDecomposition) -> None:
-        self.decomposition = decomp
-        self._occ = decomp.occupied_boxes_m
+        super().__init__(decomp)
         self._free = decomp.free_boxes_m
-
-    @property
-    def resolution_m(self) -> float:
-        return self.decomposition.resolution_m
-
-    @property
-    def bounds_m(self) -> np.ndarray:
-        return self.decomposition.bounds_m
-
-    @property
-    def occupied_boxes(self) -> np.ndarray:
-        return self._occ
-
-    @property
-    def n_occupied(self) -> int:
-        return len(self._occ)
 
     def sweep_hits(self, p0_m: Any, p1_m: Any, radius_m: float) -> bool:
         """Non-finite input or a negative radius counts as a hit (as the FCL maps)."""

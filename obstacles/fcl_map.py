@@ -70,6 +70,7 @@ import fcl
 import numpy as np
 
 from obstacles.box_index import FreeCellIndex
+from obstacles.cell_map import CellMap
 from obstacles.clearance_bound import ClearanceBound
 from obstacles.decomposition import CellDecomposition
 from obstacles.octomap_file import fcl_octree_data
@@ -118,14 +119,13 @@ def _stop_at_first_hit(o1: fcl.CollisionObject, o2: fcl.CollisionObject,
     return data.done
 
 
-class _FclMap:
-    """Shared part: fast path, probe shapes, free-cell index, protocol properties."""
+class _FclMap(CellMap):
+    """Shared part: fast path, probe shapes, free-cell index (the properties: CellMap)."""
 
     name = "fcl"
 
     def __init__(self, decomp: CellDecomposition, fast_path: bool = True) -> None:
-        self.decomposition = decomp
-        self._occ = decomp.occupied_boxes_m
+        super().__init__(decomp)
         self._n_occ = len(self._occ)
         self.fast_path = fast_path
         self.bound = ClearanceBound(self._occ, decomp.bounds_m,
@@ -143,22 +143,6 @@ class _FclMap:
         self._dreq = fcl.DistanceRequest()
         self._t = np.zeros(3)
         self.fcl_calls = 0  # queries that reached FCL (for the benchmark)
-
-    @property
-    def resolution_m(self) -> float:
-        return self.decomposition.resolution_m
-
-    @property
-    def bounds_m(self) -> np.ndarray:
-        return self.decomposition.bounds_m
-
-    @property
-    def occupied_boxes(self) -> np.ndarray:
-        return self._occ
-
-    @property
-    def n_occupied(self) -> int:
-        return len(self._occ)
 
     def _probe(self, x0: float, y0: float, z0: float, x1: float, y1: float, z1: float,
                r: float) -> fcl.CollisionObject:
