@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from short_engagement import SHORT
 
 from companion.mission import load_mission, parse_mission_text
 from companion.run_commands import demo_engagement
@@ -17,22 +18,6 @@ from sitl_harness.faults import FaultConfig
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "config" / "missions" / "demo.yaml"
 
-# about 12 s: a slow target 150 m away
-SHORT = """
-name: short
-sample_time: 0.05
-max_time: 60
-capture_radius: 1.0
-vehicles:
-  - name: v1
-    position: [0, 0, 30]
-    speed: 12
-    limits: {v_min: 0.5, v_max: 12, M1: 1.5, M2: 1.5}
-target:
-  position: [120, 80, 40]
-  speed: 3
-  heading: "0.5 + 0.3*sin(0.4*t)"
-"""
 
 
 def _gcs_set_mode_rtl(address) -> None:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from short_engagement import SHORT as SHORT_BASE
 
 from companion.link_pymavlink import PymavlinkTargetSource, PymavlinkVehicleLink
 from companion.mission import parse_mission_text
@@ -25,21 +26,7 @@ KEY_HEX = "5a" * 8 + "c3" * 8 + "17e9" * 8
 KEY = bytes.fromhex(KEY_HEX)
 WRONG_KEY = bytes(range(32))
 
-SHORT = """
-name: short_signed
-sample_time: 0.05
-max_time: 60
-capture_radius: 1.0
-vehicles:
-  - name: v1
-    position: [0, 0, 30]
-    speed: 12
-    limits: {v_min: 0.5, v_max: 12, M1: 1.5, M2: 1.5}
-target:
-  position: [120, 80, 40]
-  speed: 3
-  heading: "0.5 + 0.3*sin(0.4*t)"
-link:
+SHORT = SHORT_BASE.replace("name: short\n", "name: short_signed\n") + """link:
   signing_key: "%s"
 """
 
