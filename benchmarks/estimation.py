@@ -63,7 +63,8 @@ for _p in (str(HERE), str(ROOT)):
         sys.path.remove(_p)
     sys.path.insert(0, _p)
 
-from guidance_suite import build_engagements, machine_info  # noqa: E402
+from guidance_suite import build_engagements  # noqa: E402
+from machine import machine_info  # noqa: E402
 
 from companion.mission import parse_mission_text  # noqa: E402
 from companion.nav_step import nav_params  # noqa: E402

@@ -24,10 +24,8 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import datetime as dt
 import json
 import os
-import platform
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -39,6 +37,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 
 RESULTS = Path(__file__).resolve().parent / "results"
 MISSIONS = ROOT / "config" / "missions"
@@ -126,7 +126,7 @@ def render(report: dict[str, Any]) -> str:
              "faults injected by the harness on both links in both directions. Headline: "
              "30 % loss + 200 ms latency + 50 ms jitter + 5 % duplication + 1e-3 "
              "corruption.", "",
-             f"Machine: {m['platform']}, Python {m['python']}, {m['cpus']} CPUs, {m['date']}. "
+             f"Machine: {m['platform']}, Python {m['python']}, {m['cpu_count']} CPUs, {m['date']}. "
              f"Wall time {report['wall_s']:.0f} s, {report['workers']} workers.", "",
              "| cell | mission | runs | intercepts | t / t* median | t / t* p90 | failsafes "
              "| unsafe setpoints | contacts | outcomes |",
@@ -158,9 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         results = list(pool.map(fly, todo))
     report = {
         "suite": "faults",
-        "machine": {"platform": platform.platform(), "python": platform.python_version(),
-                    "cpus": os.cpu_count(),
-                    "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds")},
+        "machine": machine_info(),
         "workers": args.workers, "wall_s": time.monotonic() - t0,
         "cells": aggregate(results), "runs": results,
     }

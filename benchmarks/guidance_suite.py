@@ -20,11 +20,9 @@ engagement and law, aggregates, step timings, machine info) and
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 import math
 import os
-import platform
 import statistics
 import sys
 import time
@@ -39,6 +37,8 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # allow running without the editable install
     sys.path.insert(0, str(ROOT))
+
+from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 
 from companion.mission import parse_mission_text  # noqa: E402
 from companion.nav_step import nav_params, nav_step  # noqa: E402
@@ -359,18 +359,6 @@ def render(report: dict[str, Any]) -> str:
                      f"{_f(oracle, '.2f')} | " + " | ".join(cells) + " |")
     lines.append("")
     return "\n".join(lines)
-
-
-def machine_info() -> dict[str, Any]:
-    return {
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "processor": platform.processor(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "cpu_count": os.cpu_count(),
-        "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-    }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,13 +38,9 @@ figures (intercept rate with obstacles, ...) are a later addition: see
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import gc
-import importlib.metadata
 import json
 import math
-import os
-import platform
 import resource
 import sys
 import time
@@ -56,6 +52,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # allow running without the editable install
     sys.path.insert(0, str(ROOT))
+
+from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 
 from obstacles.brute_force import BruteForceMap  # noqa: E402
 from obstacles.decomposition import CellDecomposition, decompose  # noqa: E402
@@ -359,27 +357,6 @@ def goals(sizes: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def machine_info() -> dict[str, Any]:
-    def version(pkg: str) -> str:
-        try:
-            return importlib.metadata.version(pkg)
-        except importlib.metadata.PackageNotFoundError:
-            return "?"
-
-    return {
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "processor": platform.processor(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "python_fcl": version("python-fcl"),
-        "octomap_python": version("octomap-python"),
-        "scipy": version("scipy"),
-        "cpu_count": os.cpu_count(),
-        "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-    }
-
-
 def _f(x: Any, spec: str = ".1f") -> str:
     return "-" if x is None else format(x, spec)
 
@@ -572,7 +549,7 @@ def main(argv: list[str] | None = None) -> int:
               f"({time.perf_counter() - t_start:.0f} s)", file=sys.stderr)
     report: dict[str, Any] = {
         "suite": "obstacles",
-        "machine": machine_info(),
+        "machine": machine_info("python-fcl", "octomap-python", "scipy"),
         "config": {"resolution_m": RESOLUTION_M, "block_m": BLOCK_M, "radius_m": RADIUS_M,
                    "step_m": STEP_M, "long_step_m": LONG_STEP_M,
                    "detection_range_m": DETECTION_RANGE_M, "queries": args.queries,
