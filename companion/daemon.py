@@ -28,7 +28,7 @@ from companion.run_log import JsonlLog
 from companion.signing import DEFAULT_STATE_PATH, link_signers
 from companion.supervisor import HOLD, OFFBOARD, Inputs, Supervisor
 from companion.vehicle_link import LinkTimeout
-from companion.world import guard_for, occupancy_for, stop_time_s
+from companion.world import body_contact, guard_for, occupancy_for, stop_time_s
 from guidance.frames import enu_to_ned, ned_to_enu
 from guidance.intercept import step_approach
 from guidance.oracle import oracle_time_piecewise
@@ -86,9 +86,8 @@ class RunReport:
         occ = self.occupancy
         if occ is None:
             return
-        # cli.md: steps whose swept volume touched an occupied cell
-        self.collisions += occ.sweep_hits(p if p_prev is None else p_prev, p, self.radius_m)
-        c = round(max(occ.clearance_m(p) - self.radius_m, 0.0), 6)
+        hit, c = body_contact(occ, self.radius_m, p if p_prev is None else p_prev, p)
+        self.collisions += hit
         if self.min_clearance_m is None or c < self.min_clearance_m:
             self.min_clearance_m = c
 

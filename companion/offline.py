@@ -16,7 +16,7 @@ import numpy as np
 from companion.mission_model import Mission, VehicleSpec
 from companion.nav_step import NavStep, nav_params
 from companion.navigator import Navigator, make_estimator
-from companion.world import guard_for, occupancy_for
+from companion.world import body_contact, guard_for, occupancy_for
 from guidance.frames import los_angles
 from guidance.intercept import step_approach
 from guidance.oracle import oracle_time_piecewise
@@ -147,7 +147,7 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
         states.append(initial_state(v, p_G[0]))
         run = VehicleRun(name=v.name, law=p.law.name)
         if occ is not None:
-            run.min_clearance_m = round(occ.clearance_m(v.position_m) - v.radius_m, 6)
+            run.min_clearance_m = body_contact(occ, v.radius_m, v.position_m, v.position_m)[1]
         run.oracle_time_s = oracle_time_piecewise(
             p_G, Ts, v.position_m, v.limits.v_max_m_s, R, mission.max_time_s)
         run.positions_m.append(v.position_m.copy())
@@ -218,8 +218,8 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
 def _contact(run: VehicleRun, occ, radius_m: float, p0: np.ndarray, p1: np.ndarray) -> None:
     """Collisions (cli.md: steps whose true swept body touched an occupied cell) and
     minimum clearance (body surface to the nearest occupied cell, m)."""
-    run.collisions += occ.sweep_hits(p0, p1, radius_m)
-    c = round(max(occ.clearance_m(p1) - radius_m, 0.0), 6)
+    hit, c = body_contact(occ, radius_m, p0, p1)
+    run.collisions += hit
     if run.min_clearance_m is None or c < run.min_clearance_m:
         run.min_clearance_m = c
 

@@ -5,6 +5,8 @@ harness's contact check and the daemon."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from companion.mission_model import MapSpec, Mission, VehicleSpec
 from obstacles.avoidance import Guard, GuardConfig
 from obstacles.occupancy import OccupancyMap, map_from_spec
@@ -58,3 +60,13 @@ def guard_for(mission: Mission, vehicle: VehicleSpec, occupancy: OccupancyMap | 
         lagged=lagged,
     )
     return Guard(occupancy, cfg)
+
+
+def body_contact(occupancy: OccupancyMap, radius_m: float, p0_m: np.ndarray,
+                 p1_m: np.ndarray) -> tuple[bool, float]:
+    """One flown segment against the map, the definitions of cli.md's figures: does the
+    body (``radius_m``, no safety margin) swept from ``p0_m`` to ``p1_m`` touch an
+    occupied cell (a collision), and its clearance at ``p1_m`` (body surface to the
+    nearest occupied cell, 0 when touching, rounded to the micrometre)."""
+    hit = occupancy.sweep_hits(p0_m, p1_m, radius_m)
+    return hit, round(max(occupancy.clearance_m(p1_m) - radius_m, 0.0), 6)
