@@ -9,7 +9,7 @@ import numpy as np
 
 from companion.mission_model import MapSpec, Mission, VehicleSpec
 from obstacles.avoidance import Guard, GuardConfig
-from obstacles.occupancy import OccupancyMap, map_from_spec
+from obstacles.occupancy import OccupancyMap, mission_map
 
 STOP_TIME_CONSTANTS = 3.0  # a first-order lag has shed 95 % of a velocity change by then
 
@@ -18,17 +18,9 @@ def map_spec(mission: Mission) -> MapSpec:
     return mission.map if mission.map is not None else MapSpec()
 
 
-def has_world(mission: Mission) -> bool:
-    """True when the mission has obstacles or a map file to guard against."""
-    spec = mission.map
-    return bool(mission.obstacles) or (spec is not None and spec.file is not None)
-
-
 def occupancy_for(mission: Mission, backend: str = "auto") -> OccupancyMap | None:
     """The occupied-cell map of the mission (None without obstacles or a map file)."""
-    if not has_world(mission):
-        return None
-    return map_from_spec(mission.obstacles, map_spec(mission), backend=backend)
+    return mission_map(mission.obstacles, mission.map, backend=backend)
 
 
 def stop_time_s(vehicle: VehicleSpec) -> float:

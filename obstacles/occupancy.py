@@ -115,3 +115,16 @@ def map_from_spec(obstacles: Iterable[Any], map_spec: Any,
     """:func:`build_map` from an object with the mission's ``MapSpec`` attributes."""
     return build_map(obstacles, map_spec.resolution_m, bounds_m=map_spec.bounds_m,
                      bt_file=map_spec.file, backend=backend)
+
+
+def mission_map(obstacles: Iterable[Any], map_spec: Any | None,
+                backend: str = "auto") -> OccupancyMap | None:
+    """The occupied-cell map of a mission's ``obstacles`` and ``map`` (duck typed; a
+    missing ``map`` means the defaults: 1 m cells, bounds around everything), or None
+    when there is nothing to guard against (no obstacles and no map file)."""
+    obstacles = tuple(obstacles or ())
+    if not obstacles and (map_spec is None or getattr(map_spec, "file", None) is None):
+        return None
+    if map_spec is None:
+        return build_map(obstacles, backend=backend)
+    return map_from_spec(obstacles, map_spec, backend=backend)

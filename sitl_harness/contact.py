@@ -15,20 +15,12 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from obstacles.occupancy import OccupancyMap, map_from_spec
+from obstacles.occupancy import OccupancyMap, mission_map
 
 
 def occupancy_of(mission: Any) -> OccupancyMap | None:
     """The mission's occupied-cell map (duck-typed ``obstacles`` / ``map``), or None."""
-    spec = getattr(mission, "map", None)
-    obstacles = tuple(getattr(mission, "obstacles", ()) or ())
-    if not obstacles and (spec is None or getattr(spec, "file", None) is None):
-        return None
-    if spec is None:
-        from types import SimpleNamespace
-
-        spec = SimpleNamespace(resolution_m=1.0, bounds_m=None, file=None)
-    return map_from_spec(obstacles, spec)
+    return mission_map(getattr(mission, "obstacles", ()), getattr(mission, "map", None))
 
 
 class ContactMonitor:
