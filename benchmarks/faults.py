@@ -2,22 +2,24 @@
 faults (loss, latency, jitter, duplication, corruption) and target dropouts.
 
 Each engagement is a real ``demo_engagement`` (harness + companion in one event loop,
-real sockets on 127.0.0.1), in a pool of worker processes. Per cell: intercept rate,
-time / oracle, failsafes taken, and setpoints into occupied cells (guard steps sent
-although not free, ``trapped``) and harness contacts, which must both be 0.
+real sockets on 127.0.0.1), in a pool of worker processes (an engagement runs in real
+time and uses about a fifth of a core, so the pool may be larger than the machine).
+Per cell: intercept rate, time / oracle, failsafes taken, setpoints into occupied cells
+(judged by the harness from the vehicle's true state, :mod:`sitl_harness.contact`;
+must be 0), harness contacts (must be 0), and the guard's uncertified steps
+(``trapped``: no candidate could be certified free, so it braked).
 
-Cells (a full cross product does not fit a session; the headline cell gets the most
-seeds):
+Three missions: the demo, the wall with a gap, the noisy demo. Cells:
 
 * ``headline``: 30 % loss + 200 ms latency + 50 ms jitter + 5 % duplication + 1e-3
-  corruption, the demo, ``--seeds`` seeds (default 20). Goal: >= 95 % intercepts.
-* ``loss``: {0, 10, 30, 50} % at 0 ms; ``latency``: {100, 200, 300} ms (50 ms jitter) at
-  0 % loss; ``dropout``: {1, 5, 10} s of target silence from 5 s; each on the demo with
-  ``--sweep-seeds`` seeds (default 3).
-* ``missions``: the headline faults on two other missions (the wall with a gap, the
-  noisy demo), ``--sweep-seeds`` seeds each.
+  corruption, on each mission, ``--seeds`` seeds (default 20). Goal: >= 95 % intercepts.
+* the grid: loss {0, 10, 30, 50} % x latency {0, 100, 200, 300} ms, always with 5 %
+  duplication and 1e-3 corruption, 50 ms jitter where latency > 0, on each mission,
+  ``--sweep-seeds`` seeds (default 2) per cell (the headline cell is its 30 %/200 ms).
+* ``dropout``: the headline faults plus {1, 5, 10} s of target silence from 5 s, on
+  each mission, ``--sweep-seeds`` seeds.
 
-    .venv/bin/python benchmarks/faults.py [--seeds 20] [--sweep-seeds 3] [--workers 2]
+    .venv/bin/python benchmarks/faults.py [--seeds 20] [--sweep-seeds 2] [--workers 6]
 """
 
 from __future__ import annotations
@@ -44,6 +46,10 @@ RESULTS = Path(__file__).resolve().parent / "results"
 MISSIONS = ROOT / "config" / "missions"
 HEADLINE = {"loss": 0.30, "latency_ms": 200.0, "jitter_ms": 50.0, "duplicate": 0.05,
             "corrupt": 1e-3}
+FAULT_MISSIONS = ("demo.yaml", "obstacles/wall_gap.yaml", "noisy/demo_noisy.yaml")
+LOSSES = (0.0, 0.1, 0.3, 0.5)
+LATENCIES_MS = (0.0, 100.0, 200.0, 300.0)
+DROPOUTS_S = (1.0, 5.0, 10.0)
 
 
 def fly(task: dict[str, Any]) -> dict[str, Any]:
@@ -75,7 +81,8 @@ def fly(task: dict[str, Any]) -> dict[str, Any]:
                               if v["time_s"] and v["oracle_time_s"] else None),
             "failsafes": s["link"]["failsafes"], "setpoints": s["link"]["setpoints_sent"],
             "rejected": s["link"]["rejected"], "latency_p99_ms": s["link"]["latency_ms"]["p99"],
-            "unsafe_setpoints": int(report.guard_actions.get("trapped", 0)),
+            "trapped": int(report.guard_actions.get("trapped", 0)),
+            "setpoints_into_occupied": int(obst.get("setpoints_into_occupied", 0)),
             "contacts": int(obst.get("contacts", 0)), "wall_s": time.monotonic() - t0}
 
 
@@ -86,24 +93,26 @@ def tasks(seeds: int, sweep_seeds: int) -> list[dict[str, Any]]:
         out.extend({"cell": cell, "mission": mission, "faults": faults,
                     "dropouts": list(dropouts), "seed": 1000 + i} for i in range(n))
 
-    add("headline", "demo.yaml", HEADLINE, n=seeds)
-    for loss in (0.0, 0.1, 0.3, 0.5):
-        add(f"loss {loss:.0%}", "demo.yaml", {"loss": loss})
-    for lat in (100.0, 200.0, 300.0):
-        add(f"latency {lat:.0f} ms", "demo.yaml", {"latency_ms": lat, "jitter_ms": 50.0})
-    for d in (1.0, 5.0, 10.0):
-        add(f"dropout {d:.0f} s", "demo.yaml", {}, dropouts=[(5.0, 5.0 + d)])
-    add("headline, wall_gap", "obstacles/wall_gap.yaml", HEADLINE)
-    add("headline, demo_noisy", "noisy/demo_noisy.yaml", HEADLINE)
-    return out
+    for mission in FAULT_MISSIONS:
+        add("headline", mission, HEADLINE, n=seeds)
+        for loss in LOSSES:
+            for lat in LATENCIES_MS:
+                faults = {"loss": loss, "latency_ms": lat, "jitter_ms": 50.0 if lat else 0.0,
+                          "duplicate": 0.05, "corrupt": 1e-3}
+                if faults != HEADLINE:
+                    add(f"loss {loss:.0%}, latency {lat:.0f} ms", mission, faults)
+        for d in DROPOUTS_S:
+            add(f"headline + dropout {d:.0f} s", mission, HEADLINE, dropouts=[(5.0, 5.0 + d)])
+    # the longest runs first, so the pool does not end waiting on one
+    return sorted(out, key=lambda t: t["mission"] != "obstacles/wall_gap.yaml")
 
 
 def aggregate(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    cells: dict[str, list[dict[str, Any]]] = {}
+    cells: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in results:
-        cells.setdefault(r["cell"], []).append(r)
+        cells.setdefault((r["mission"], r["cell"]), []).append(r)
     rows = []
-    for cell, rs in cells.items():
+    for (_, cell), rs in cells.items():
         ratios = [r["t_over_oracle"] for r in rs if r.get("t_over_oracle")]
         fs = [f for r in rs for f in r.get("failsafes", [])]
         rows.append({
@@ -112,7 +121,8 @@ def aggregate(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "t_over_oracle_median": float(np.median(ratios)) if ratios else None,
             "t_over_oracle_p90": float(np.percentile(ratios, 90)) if ratios else None,
             "failsafes": len(fs), "failsafe_kinds": sorted({f.split(":")[0] for f in fs}),
-            "unsafe_setpoints": sum(r.get("unsafe_setpoints", 0) for r in rs),
+            "setpoints_into_occupied": sum(r.get("setpoints_into_occupied", 0) for r in rs),
+            "trapped": sum(r.get("trapped", 0) for r in rs),
             "contacts": sum(r.get("contacts", 0) for r in rs),
             "outcomes": sorted({r["outcome"] for r in rs}),
         })
@@ -125,31 +135,44 @@ def render(report: dict[str, Any]) -> str:
              "The companion against the SITL harness over loopback UDP (real sockets), "
              "faults injected by the harness on both links in both directions. Headline: "
              "30 % loss + 200 ms latency + 50 ms jitter + 5 % duplication + 1e-3 "
-             "corruption.", "",
+             "corruption. Grid cells carry 5 % duplication and 1e-3 corruption, and 50 ms "
+             "jitter where latency > 0. *Into occupied*: setpoints that, judged by the "
+             "harness from the vehicle's true state, lead into an occupied cell (must be 0); "
+             "*uncertified*: guard steps with no candidate certified free (it braked).", "",
              f"Machine: {m['platform']}, Python {m['python']}, {m['cpu_count']} CPUs, {m['date']}. "
-             f"Wall time {report['wall_s']:.0f} s, {report['workers']} workers.", "",
-             "| cell | mission | runs | intercepts | t / t* median | t / t* p90 | failsafes "
-             "| unsafe setpoints | contacts | outcomes |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             f"Wall time {report['wall_s']:.0f} s, {report['workers']} workers, "
+             f"{len(report['runs'])} engagements.", "",
+             "| mission | cell | runs | intercepts | t / t* median | t / t* p90 | failsafes "
+             "| into occupied | contacts | uncertified | outcomes |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in report["cells"]:
         med = "-" if r["t_over_oracle_median"] is None else f"{r['t_over_oracle_median']:.3f}"
         p90 = "-" if r["t_over_oracle_p90"] is None else f"{r['t_over_oracle_p90']:.3f}"
-        lines.append(f"| {r['cell']} | {r['mission']} | {r['runs']} | "
+        name = f"**{r['cell']}**" if r["cell"] == "headline" else r["cell"]
+        lines.append(f"| {r['mission']} | {name} | {r['runs']} | "
                      f"{r['intercept_rate']:.0%} | {med} | {p90} | {r['failsafes']} "
-                     f"({', '.join(r['failsafe_kinds']) or '-'}) | {r['unsafe_setpoints']} | "
-                     f"{r['contacts']} | {', '.join(r['outcomes'])} |")
-    head = next(r for r in report["cells"] if r["cell"] == "headline")
-    lines += ["", f"**Goal** (>= 95 % intercepts at the headline cell): "
-              f"{head['intercept_rate']:.0%} over {head['runs']} seeds -> "
-              f"{'met' if head['intercept_rate'] >= 0.95 else 'MISSED'}.", ""]
+                     f"({', '.join(r['failsafe_kinds']) or '-'}) | "
+                     f"{r['setpoints_into_occupied']} | {r['contacts']} | {r['trapped']} | "
+                     f"{', '.join(r['outcomes'])} |")
+    heads = [r for r in report["cells"] if r["cell"] == "headline"]
+    runs = sum(r["runs"] for r in heads)
+    rate = sum(r["intercept_rate"] * r["runs"] for r in heads) / max(runs, 1)
+    worst = min((r["intercept_rate"] for r in heads), default=0.0)
+    into = sum(r["setpoints_into_occupied"] for r in report["cells"])
+    contacts = sum(r["contacts"] for r in report["cells"])
+    lines += ["", f"**Goal** (>= 95 % intercepts at the headline faults): {rate:.0%} over "
+              f"{runs} engagements on {len(heads)} missions (worst mission {worst:.0%}) -> "
+              f"{'met' if worst >= 0.95 else 'MISSED'}. Setpoints into occupied cells over "
+              f"the whole matrix: {into}; contacts: {contacts}.", ""]
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20, help="seeds of the headline cell")
-    ap.add_argument("--sweep-seeds", type=int, default=3, help="seeds of the other cells")
-    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--sweep-seeds", type=int, default=2, help="seeds of the other cells")
+    ap.add_argument("--workers", type=int, default=3 * (os.cpu_count() or 1),
+                    help="engagements at once (each runs in real time on ~0.2 core)")
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
     todo = tasks(args.seeds, args.sweep_seeds)

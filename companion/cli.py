@@ -94,6 +94,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "engagement (repeatable)")
     t.add_argument("--seed", type=_non_negative_int, default=0, metavar="N",
                    help="seed of the link faults")
+    t.add_argument("--signing-state", type=Path, metavar="FILE",
+                   default=Path("~/.local/state/parnav/sitl_signing_ts"),
+                   help="where the harness's outgoing signing timestamps persist "
+                        "(link.signing_key set)")
 
     from companion.run_commands import add_run_parsers
 
@@ -264,7 +268,8 @@ def cmd_sitl(args: argparse.Namespace) -> int:
                          target_dropouts=tuple(args.target_dropout), seed=args.seed)
     options = SitlOptions(autopilot=args.autopilot, vehicle_url=args.vehicle_url,
                           target_url=args.target_url, start=args.start,
-                          target_start=args.target_start, faults=faults)
+                          target_start=args.target_start, faults=faults,
+                          signing_state=str(args.signing_state))
     return sitl_command(mission, trajectory, state, options)
 
 

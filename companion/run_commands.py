@@ -38,6 +38,9 @@ def add_run_parsers(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--backend", choices=("pymavlink", "mavsdk"), help="vehicle link backend")
     r.add_argument("--takeoff", type=float, metavar="ALT",
                    help="arm and take off to ALT metres first if the vehicle is landed")
+    r.add_argument("--signing-state", type=Path, metavar="FILE",
+                   help="where the outgoing signing timestamp persists (link.signing_key "
+                        "set; default ~/.local/state/parnav/signing_ts)")
     r.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
                    help="how long to wait for the vehicle's heartbeat (default 30 s)")
 
@@ -101,6 +104,8 @@ def cmd_run(args: argparse.Namespace, mission: Mission) -> int:
         takeoff_alt_m=args.takeoff,
         connect_timeout_s=args.connect_timeout,
     )
+    if args.signing_state is not None:
+        cfg.signing_state_path = args.signing_state
     report = asyncio.run(_run_with_signals(lambda stop: run_companion(cfg, stop)))
     _print_report(report, sys.stderr if args.json else sys.stdout)
     if args.json:

@@ -48,6 +48,8 @@ Contact with obstacles is not checked here but through ``on_step``: a callable
 ``on_step(t_s, previous_state, new_state)`` called after every physics step, so a
 swept-volume checker (:mod:`sitl_harness.contact`) sees every segment the vehicle
 flies; :meth:`SimulatedAutopilot.announce` lets it report a contact as STATUSTEXT.
+``on_setpoint(t_s, state, v_enu, p_enu)`` sees every accepted offboard setpoint with
+the true state it arrived in, so the same checker can judge where each setpoint leads.
 """
 
 from __future__ import annotations
@@ -69,6 +71,8 @@ from sitl_harness.models.vehicle import VehicleDynamics, VehicleState, advance
 
 Message = mavlink.MAVLink_message
 StepHook = Callable[[float, VehicleState, VehicleState], None]
+# on_setpoint(t_s, state, v_enu | None, p_enu | None): every accepted offboard setpoint
+SetpointHook = Callable[[float, VehicleState, "np.ndarray | None", "np.ndarray | None"], None]
 
 GRAVITY_M_S2 = 9.80665
 FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: force
@@ -246,11 +250,13 @@ class SimulatedAutopilot:
     """The simulated flight controller (see the module docstring)."""
 
     def __init__(self, initial_state: VehicleState, config: AutopilotConfig | None = None, *,
-                 start: str = "air", on_step: StepHook | None = None) -> None:
+                 start: str = "air", on_step: StepHook | None = None,
+                 on_setpoint: SetpointHook | None = None) -> None:
         if start not in ("air", "ground"):
             raise ValueError(f"start must be 'air' or 'ground', got {start!r}")
         self.config = c = config or AutopilotConfig()
         self._on_step = on_step
+        self._on_setpoint_hook = on_setpoint
         self._px4 = c.dialect == "px4"
         self._modes = _PX4_SIMULATED if self._px4 else _APM_SIMULATED
         self._params = _default_params(c.dialect)
@@ -871,6 +877,8 @@ class SimulatedAutopilot:
             return
         self._counters["setpoints_received"] += 1
         self._setpoint = sp
+        if self._on_setpoint_hook is not None:
+            self._on_setpoint_hook(now_s, self._state, sp.v_enu, sp.p_enu)
         if (self._stream_last_s is None
                 or now_s - self._stream_last_s > self.config.stream_max_gap_s):
             self._stream_start_s = now_s  # a gap: a new stream begins

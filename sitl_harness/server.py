@@ -30,7 +30,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import hashlib
 import heapq
+import hmac
 import json
 import math
 import signal
@@ -49,10 +51,12 @@ from sitl_harness.faults import FaultConfig, FaultInjector, mavlink_message_id
 from sitl_harness.models.measurement import MeasurementModel
 from sitl_harness.models.target import TargetTrajectory
 from sitl_harness.models.vehicle import VehicleState
+from sitl_harness.signing_clock import UNITS_PER_S, SigningClock, signing_now
 from sitl_harness.target_publisher import TargetPublisher, TargetPublisherConfig
 from sitl_harness.udp import Address, Endpoint, EndpointError, UdpLink, parse_url
 
 DEFAULT_TIME_CONSTANT_S = 0.3
+MAX_BEHIND_S = 60  # a signed packet more than a minute behind our clock: replayed
 DEFAULT_MAX_ACCEL_M_S2 = 8.0
 MAX_PENDING = 20_000  # delayed datagrams in flight (latency faults)
 
@@ -81,6 +85,8 @@ class SitlOptions:
     # unsigned=True turns signing off whatever the mission says (tests of a bad peer)
     signing_key: bytes | None = field(default=None, repr=False)
     unsigned: bool = False
+    # where the outgoing signing timestamps persist across restarts (None: not kept)
+    signing_state: str | None = None
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
@@ -103,11 +109,39 @@ class SitlOptions:
         return self.signing_key or getattr(mission.link, "signing_key", None)
 
 
-_SIGNING_EPOCH_S = 1_420_070_400  # 2015-01-01 UTC; signing time is in 10 us units
+class _SigningParser(mavlink.MAVLink):
+    """pymavlink's parser with its signature check replaced by one that verifies the
+    signature *before* a stream's timestamp moves.
 
+    pymavlink's own ``check_signature`` stores the packet's timestamp first, so one
+    forged packet with a high timestamp would make the harness refuse the genuine
+    stream from then on. Here: the 48-bit signature must match
+    (``sha256(key + frame up to the timestamp)``), then the timestamp must be newer
+    than the stream's (link id, system, component) last and not more than a minute
+    behind the local clock. Each refusal's reason is queued in ``refusals``.
+    """
 
-def _signing_now() -> int:
-    return int((time.time() - _SIGNING_EPOCH_S) * 100_000)
+    def __init__(self) -> None:
+        super().__init__(None, 0, 0)
+        self.refusals: list[str] = []
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        key = self.signing.secret_key
+        frame = bytes(msgbuf)
+        digest = hashlib.sha256(key + frame[:-6]).digest()[:6]
+        if not hmac.compare_digest(digest, frame[-6:]):
+            self.refusals.append("bad_signature")
+            return False
+        timestamp = int.from_bytes(frame[-12:-6], "little")
+        stream = (frame[-13], srcSystem, srcComponent)
+        last = self.signing.stream_timestamps.get(stream)
+        too_old = timestamp + MAX_BEHIND_S * UNITS_PER_S < signing_now(time.time())
+        if too_old or (last is not None and timestamp <= last):
+            self.refusals.append("replayed")
+            return False
+        self.signing.stream_timestamps[stream] = timestamp
+        self.signing.timestamp = max(self.signing.timestamp, timestamp)
+        return True
 
 
 def _is_signature_reject(msg: mavlink.MAVLink_message) -> bool:
@@ -133,15 +167,17 @@ def _dynamics(mission: Any, opts: SitlOptions) -> tuple[float, float | None]:
 class _Wire:
     """One link: socket, parser, packer and the faults of each direction.
 
-    With a signing key the packer signs (timestamp ``max(now, last + 1)`` set before
-    every packet) and the parser uses pymavlink's own check (no unsigned packet is
-    accepted); what it refuses arrives as BAD_DATA and is counted in ``auth_rejected``.
-    The harness does not persist its timestamps: it is a simulator started afresh.
+    With a signing key the packer signs (timestamps from the harness's
+    :class:`~sitl_harness.signing_clock.SigningClock`, set before every packet) and the
+    parser (pymavlink's, with :class:`_SigningParser`'s check; no unsigned packet is
+    accepted) refuses what does not authenticate: it arrives as BAD_DATA and is
+    counted in ``auth_rejected``, split by kind in ``auth_rejected_by`` (``unsigned``,
+    ``bad_signature``, ``replayed``: the companion's ``rejected`` names).
     """
 
     def __init__(self, name: str, endpoint: Endpoint, system_id: int, component_id: int,
                  faults: FaultConfig, stream_base: int, signing_key: bytes | None = None,
-                 ) -> None:
+                 clock: SigningClock | None = None) -> None:
         self.name = name
         self.endpoint = endpoint
         self.udp: UdpLink | None = None
@@ -151,8 +187,10 @@ class _Wire:
             self.packer.signing.secret_key = signing_key
             self.packer.signing.sign_outgoing = True
             self.packer.signing.link_id = 0
-        self._last_ts = 0
+        self._clock = clock or SigningClock()
         self.auth_rejected = 0
+        self.auth_rejected_by: dict[str, int] = {"unsigned": 0, "bad_signature": 0,
+                                                 "replayed": 0}
         self.parser = self._new_parser()
         self.fault_out = FaultInjector(faults, stream_base, mavlink_message_id)
         self.fault_in = FaultInjector(faults, stream_base + 1, mavlink_message_id)
@@ -161,20 +199,32 @@ class _Wire:
         self.parse_errors = 0
 
     def _new_parser(self) -> mavlink.MAVLink:
-        p = mavlink.MAVLink(None, 0, 0)
+        p = _SigningParser() if self._key is not None else mavlink.MAVLink(None, 0, 0)
         p.robust_parsing = True
         if self._key is not None:
             p.signing.secret_key = self._key
-            p.signing.timestamp = _signing_now()  # new streams > 1 min behind: refused
+            # new streams > 1 min behind our clock are refused
+            p.signing.timestamp = signing_now(time.time())
             old = getattr(self, "parser", None)
             if old is not None:  # keep the streams' last timestamps across a reset
                 p.signing.stream_timestamps = old.signing.stream_timestamps
         return p
 
     def parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        parser = self.parser
         msgs = self._parse(data)
         if self._key is not None:
-            self.auth_rejected += sum(1 for m in msgs if _is_signature_reject(m))
+            refusals = iter(getattr(parser, "refusals", ()))
+            for m in msgs:
+                if _is_signature_reject(m):
+                    frame = bytes(getattr(m, "data", b"") or b"")
+                    signed = (len(frame) > 2 and frame[0] == mavlink.PROTOCOL_MARKER_V2
+                              and frame[2] & mavlink.MAVLINK_IFLAG_SIGNED)
+                    why = next(refusals, "bad_signature") if signed else "unsigned"
+                    self.auth_rejected += 1
+                    self.auth_rejected_by[why] += 1
+            if isinstance(parser, _SigningParser):
+                parser.refusals.clear()
         return msgs
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
@@ -193,8 +243,7 @@ class _Wire:
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
         if self._key is not None:
-            self._last_ts = max(_signing_now(), self._last_ts + 1)
-            self.packer.signing.timestamp = self._last_ts
+            self.packer.signing.timestamp = self._clock.next()
         buf = msg.pack(self.packer)
         self.packer.seq = (self.packer.seq + 1) % 256
         return buf
@@ -219,7 +268,8 @@ class SitlHarness:
             AutopilotConfig(dialect=o.autopilot, system_id=o.system_id, origin=origin,
                             limits=mission.vehicles[0].limits, time_constant_s=tau,
                             max_accel_m_s2=acc),
-            start=o.start, on_step=None if self.contact is None else self.contact.on_step)
+            start=o.start, on_step=None if self.contact is None else self.contact.on_step,
+            on_setpoint=None if self.contact is None else self.contact.on_setpoint)
         if self.contact is not None:
             self.contact.announce = self.autopilot.announce
         target_id = o.target_system_id or link.target_system_id
@@ -230,9 +280,11 @@ class SitlHarness:
                                   dropouts_s=o.faults.target_dropouts))
         key = o.key_for(mission)
         self.signed = key is not None
+        self.signing_clock = SigningClock(o.signing_state if self.signed else None)
         self._vehicle = _Wire("vehicle", parse_url(o.vehicle_url), o.system_id, 1, o.faults, 0,
-                              key)
-        self._target = _Wire("target", parse_url(o.target_url), target_id, 1, o.faults, 2, key)
+                              key, self.signing_clock)
+        self._target = _Wire("target", parse_url(o.target_url), target_id, 1, o.faults, 2, key,
+                             self.signing_clock)
         self._pending: list[tuple[float, int, str, _Wire, bytes]] = []
         self._seq = 0
         self._dropped_pending = 0
@@ -260,6 +312,7 @@ class SitlHarness:
         for w in (self._vehicle, self._target):
             if w.udp is not None:
                 w.udp.close()
+        self.signing_clock.close()
 
     async def run(self, stop: asyncio.Event | None = None) -> None:
         """Tick until ``stop`` is set or the task is cancelled (then the sockets close)."""
@@ -362,6 +415,7 @@ class SitlHarness:
                 "socket": asdict(w.udp.counters) if w.udp is not None else None,
                 "datagrams_parsed": w.datagrams_in, "truncated": w.truncated,
                 "signed": self.signed, "auth_rejected": w.auth_rejected,
+                "auth_rejected_by": dict(w.auth_rejected_by),
                 "faults_out": asdict(w.fault_out.counters),
                 "faults_in": asdict(w.fault_in.counters),
             }

@@ -46,6 +46,9 @@ def test_wall_gap_over_mavlink_zero_contacts(tmp_path):
     mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
     report, harness = asyncio.run(asyncio.wait_for(demo_engagement(mission), 200.0))
     assert harness["obstacles"]["contacts"] == 0, harness["obstacles"]
+    # judged by the vehicle from its true state: no setpoint led into an occupied cell
+    assert harness["obstacles"]["setpoints_into_occupied"] == 0, harness["obstacles"]
+    assert harness["obstacles"]["setpoints_checked"] > 100, harness["obstacles"]
     assert report.summary()["vehicles"][0]["collisions"] == 0
     assert report.outcome == "intercepted", report.outcome
     assert report.guard_actions.get("avoid", 0) > 0, report.guard_actions  # it had to act
@@ -69,3 +72,24 @@ def test_the_harness_reports_a_contact_as_statustext():
     assert mon.summary()["min_clearance_m"] == 0.0
     texts = [m.text for m in ap.take_outgoing() if m.get_type() == "STATUSTEXT"]
     assert any("Contact with obstacle" in t for t in texts), texts
+
+
+def test_the_harness_judges_setpoints_from_the_true_state():
+    """A velocity setpoint that, held for one period, sweeps the body into the wall is
+    counted; the same setpoint far from the wall, or one pointing away, is not."""
+    mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
+    mon = ContactMonitor(occupancy_of(mission), 0.5)
+
+    def at(x: float) -> VehicleState:
+        return VehicleState(np.array([x, 0.0, 30.0]), np.zeros(3), FlightState(0, 0, 0))
+
+    toward, away = np.array([10.0, 0.0, 0.0]), np.array([-10.0, 0.0, 0.0])
+    mon.on_setpoint(0.0, at(40.0), toward, None)   # first: 0.5 s -> 45 m, clear
+    # the map's 1 m cells cover the wall from x = 59
+    mon.on_setpoint(0.1, at(57.0), toward, None)   # 0.1 s -> 58 m + 0.5 m body: clear
+    assert mon.setpoints_into_occupied == 0
+    mon.on_setpoint(0.2, at(58.2), toward, None)   # 0.1 s -> 59.2 m: into the wall
+    mon.on_setpoint(0.3, at(57.2), away, None)
+    assert mon.setpoints_into_occupied == 1
+    mon.on_setpoint(0.4, at(50.0), None, np.array([70.0, 0.0, 30.0]))  # path through it
+    assert mon.setpoints_into_occupied == 2 and mon.setpoints_checked == 5
