@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lint fuzz clean
+.PHONY: demo test bench bench-quick bench-report lint fuzz clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -20,11 +20,28 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q -n 4
 
+# every benchmarks/*.py is a benchmark except these helpers (a new benchmark file is
+# picked up by itself; a new helper module must be added here)
+BENCH_HELPERS := benchmarks/machine.py benchmarks/report.py
+BENCH_ALL     := $(sort $(filter-out $(BENCH_HELPERS),$(wildcard benchmarks/*.py)))
+# the long ones (fault matrix ~30 min, campaigns), left out by bench-quick
+BENCH_SLOW    := benchmarks/faults.py benchmarks/campaign.py
+BENCH_QUICK   := $(filter-out $(BENCH_SLOW),$(BENCH_ALL))
+
+# each benchmark writes benchmarks/results/<suite>.json and .md; report.py then writes
+# benchmarks/results/REPORT.md and regenerates README.md's block between the
+# bench:begin / bench:end markers (make test fails while that block is stale)
 bench: $(STAMP)
-	$(PY) benchmarks/guidance_suite.py
-	$(PY) benchmarks/companion_loop.py
-	$(PY) benchmarks/estimation.py
-	$(PY) benchmarks/obstacles.py
+	@set -e; for b in $(BENCH_ALL); do echo "== $$b"; $(PY) $$b; done
+	$(PY) benchmarks/report.py
+
+bench-quick: $(STAMP)
+	@set -e; for b in $(BENCH_QUICK); do echo "== $$b"; $(PY) $$b; done
+	$(PY) benchmarks/report.py
+
+# only the report and the README block, from the results already there
+bench-report: $(STAMP)
+	$(PY) benchmarks/report.py
 
 # atheris over the MAVLink receive paths (not part of CI): FUZZ_RUNS inputs, 0 crashes
 FUZZ_RUNS ?= 1000000
