@@ -67,6 +67,8 @@ def test_every_suite_appears_with_its_machine_and_goals(env):
     assert "old hand-written table" not in blk
     for path in sorted(results.glob("*.json")):
         data = json.loads(path.read_text())
+        assert (data.get("machine") or {}).get("date"), (
+            f"{path.name} has no machine block (benchmarks/machine.py machine_info())")
         for text in (rep, blk):
             assert f"(`{path.name}`)" in text, path.name  # its section heading
             date = data["machine"]["date"][:10]
