@@ -86,14 +86,15 @@ def fly(task: dict[str, Any]) -> dict[str, Any]:
             "contacts": int(obst.get("contacts", 0)), "wall_s": time.monotonic() - t0}
 
 
-def tasks(seeds: int, sweep_seeds: int) -> list[dict[str, Any]]:
+def tasks(seeds: int, sweep_seeds: int,
+          missions: tuple[str, ...] = FAULT_MISSIONS) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
 
     def add(cell: str, mission: str, faults: dict, dropouts=(), n: int = sweep_seeds):
         out.extend({"cell": cell, "mission": mission, "faults": faults,
                     "dropouts": list(dropouts), "seed": 1000 + i} for i in range(n))
 
-    for mission in FAULT_MISSIONS:
+    for mission in missions:
         add("headline", mission, HEADLINE, n=seeds)
         for loss in LOSSES:
             for lat in LATENCIES_MS:
@@ -174,15 +175,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=3 * (os.cpu_count() or 1),
                     help="engagements at once (each runs in real time on ~0.2 core)")
     ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--missions", nargs="+", default=list(FAULT_MISSIONS),
+                    help="re-run only these missions ...")
+    ap.add_argument("--merge", type=Path, metavar="JSON",
+                    help="... keeping the runs of the other missions from this results file")
     args = ap.parse_args(argv)
-    todo = tasks(args.seeds, args.sweep_seeds)
+    todo = tasks(args.seeds, args.sweep_seeds, tuple(args.missions))
     t0 = time.monotonic()
     with ProcessPoolExecutor(args.workers) as pool:
         results = list(pool.map(fly, todo))
+    wall_s = time.monotonic() - t0
+    kept: list[dict[str, Any]] = []
+    if args.merge is not None:
+        old = json.loads(args.merge.read_text())
+        kept = [r for r in old["runs"] if r["mission"] not in args.missions]
+        wall_s += float(old.get("wall_s", 0.0)) * len(kept) / max(len(old["runs"]), 1)
+    results = sorted(kept + results, key=lambda r: FAULT_MISSIONS.index(r["mission"])
+                     if r["mission"] in FAULT_MISSIONS else len(FAULT_MISSIONS))
     report = {
         "suite": "faults",
         "machine": machine_info(),
-        "workers": args.workers, "wall_s": time.monotonic() - t0,
+        "workers": args.workers, "wall_s": wall_s,
+        "merged_from": None if args.merge is None else {
+            "file": args.merge.name, "missions_kept": sorted({r["mission"] for r in kept})},
         "cells": aggregate(results), "runs": results,
     }
     args.out.mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +49,10 @@ class RunConfig:
     signing_state_path: Path | None = DEFAULT_STATE_PATH
 
 
+SETPOINT_GAP_RISK = 1e-3  # the guard's stop time covers runs of lost setpoints this likely
+MAX_LOSS_ASSUMED = 0.7  # beyond this the gap estimate is capped (0.7**20 ~ 1e-3)
+
+
 @dataclass
 class RunReport:
     """What ``parnav run --json`` prints: the simulate-style object plus ``link``."""
@@ -70,6 +74,7 @@ class RunReport:
     latency_max_ms: float | None = None  # exact, whatever the decimation kept
     guidance_send_times_s: Decimated = field(default_factory=Decimated)  # loop clock
     failsafes: list[str] = field(default_factory=list)
+    link_rtt_max_s: float | None = None  # the largest TIMESYNC round trip the guard used
     counters: dict[str, Any] = field(default_factory=dict)
     positions_enu: Decimated = field(default_factory=Decimated)
     target_positions_enu: Decimated = field(default_factory=Decimated)
@@ -125,6 +130,8 @@ class RunReport:
                     else round(float(self.latency_max_ms), 4),
                 },
                 "failsafes": list(self.failsafes),
+                "rtt_ms_max": None if self.link_rtt_max_s is None
+                else round(1000.0 * self.link_rtt_max_s, 3),
                 "received": int(self.counters.get("received", 0)),
                 "rejected": rejected,
             },
@@ -163,7 +170,8 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     period = 1.0 / cfg.rate_hz
     occ = occupancy_for(mission)
     # a real autopilot lags its setpoints: guard the lag fan, and leave room to stop for
-    # the vehicle's lag plus two loop periods (telemetry age and command latency)
+    # the vehicle's lag plus two loop periods plus the link's measured round trip (the
+    # telemetry's age on arrival and the setpoint's delay; _engage adds it each step)
     guard = guard_for(mission, spec, occ, lagged=True,
                       stop_time=stop_time_s(spec) + 2.0 * period)
     fence = None if mission.geofence is None else mission.geofence.bounds_m
@@ -224,8 +232,31 @@ def _merge_counters(a: dict, b: dict) -> dict:
     return out
 
 
+def _guard_link_delay(nav: Navigator, base_stop_s: float, status, period: float,
+                      report: RunReport) -> None:
+    """Widen the guard's stop time by what the link adds, as measured by TIMESYNC: the
+    round trip (the vehicle is half a round trip further than its telemetry says and a
+    setpoint acts half a round trip after it is sent) and, on a lossy link, the longest
+    run of lost setpoints to expect (the autopilot holds the last one meanwhile):
+    ``n`` periods with ``loss**n <= SETPOINT_GAP_RISK``. Without it, the fault matrix's
+    wall at 300 ms latency was touched."""
+    guard = nav.params.guard
+    if guard is None or status.link_rtt_s is None:
+        return
+    rtt = status.link_rtt_s
+    report.link_rtt_max_s = max(report.link_rtt_max_s or 0.0, rtt)
+    loss = min(status.link_loss or 0.0, MAX_LOSS_ASSUMED)
+    gap = (math.ceil(math.log(SETPOINT_GAP_RISK) / math.log(loss)) * period
+           if loss > 0.0 else 0.0)
+    want = base_stop_s + rtt + gap
+    if abs(guard.config.stop_time_s - want) > 1e-3:
+        guard.config = replace(guard.config, stop_time_s=want)
+
+
 async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -> None:
     loop = asyncio.get_running_loop()
+    guard = nav.params.guard
+    base_stop_s = 0.0 if guard is None else guard.config.stop_time_s
     mission = cfg.mission
     R = mission.capture_radius_m
     sup = Supervisor(target_timeout_s=mission.link.target_timeout_s,
@@ -308,6 +339,7 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
                 last_send = now
                 continue
             p_V = ned_to_enu(tel.p_ned_m) + (now - tel.arrival_s) * ned_to_enu(tel.v_ned_m_s)
+            _guard_link_delay(nav, base_stop_s, status, period, report)
             flight = nav.commanded_flight or nav.flight_from_velocity(ned_to_enu(tel.v_ned_m_s))
             step = nav.step(k, t_eng, p_V, flight, est, ned_to_enu(tel.v_ned_m_s))
             k += 1

@@ -362,7 +362,8 @@ class PymavlinkVehicleLink:
         s = self.session.status(self._shell.now())
         landed = None if s.landed_state in (None, "undefined") else s.landed_state == "on_ground"
         return VehicleStatus(s.connected, s.armed, s.mode, landed, s.autopilot,
-                             s.since_heartbeat_s, s.mode_raw, s.landed_state, s.system_id)
+                             s.since_heartbeat_s, s.mode_raw, s.landed_state, s.system_id,
+                             self.session.link_rtt_s, self.session.link_loss)
 
     def latest_telemetry(self) -> VehicleTelemetry | None:
         core = self._shell.core

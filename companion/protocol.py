@@ -87,6 +87,12 @@ AUTOPILOT_COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1
 
 HEARTBEAT_PERIOD_S = 1.0
 HEARTBEAT_TIMEOUT_S = 3.0
+# TIMESYNC round trips (mavlink-notes: PX4 and ArduPilot answer tc1 = their clock):
+# the collision guard adds the link's round trip to its stop time
+TIMESYNC_PERIOD_S = 1.0
+RTT_WINDOW = 10  # the round trip reported is the largest of the last 10 (conservative)
+RTT_MAX_S = 3.0  # a reply later than this is not a round trip of this link (lost)
+LOSS_WINDOW = 20  # round-trip loss: the share of the last 20 requests not answered
 COMMAND_TRIES = 4
 COMMAND_RETRY_S = 0.5
 IN_PROGRESS_WAIT_S = 3.0  # after MAV_RESULT_IN_PROGRESS: no more retries, wait this long
@@ -366,6 +372,10 @@ class MavlinkSession(DatagramSession):
         self.telemetry: VehicleTelemetry | None = None
         self.params: dict[str, float] = {}
         self.last_setpoint_s: float | None = None
+        self._next_timesync_s = float(now_s)
+        self._timesync_sent: dict[int, float] = {}  # our ts1 (ns) -> when sent
+        self._rtt_samples: deque[float] = deque(maxlen=RTT_WINDOW)
+        self._timesync_answered: deque[bool] = deque(maxlen=LOSS_WINDOW)
 
     # ------------------------------------------------------------------ the four verbs
     # (receive_datagram, next_event: DatagramSession)
@@ -383,6 +393,8 @@ class MavlinkSession(DatagramSession):
     def get_timer(self) -> float:
         """The ``now_s`` at which :meth:`handle_timer` next has something to do."""
         t = self._next_heartbeat_s
+        if self.vehicle_system is not None:
+            t = min(t, self._next_timesync_s)
         if self.connected and self.last_heartbeat_s is not None:
             t = min(t, self._alive_s() + HEARTBEAT_TIMEOUT_S)
         for p in (*self._commands.values(), *self._params.values()):
@@ -390,7 +402,15 @@ class MavlinkSession(DatagramSession):
         return t
 
     def handle_timer(self, now_s: float) -> None:
-        """Heartbeat out, heartbeat loss, command and parameter retries."""
+        """Heartbeat out, TIMESYNC out, heartbeat loss, command and parameter retries."""
+        if self.vehicle_system is not None and now_s >= self._next_timesync_s:
+            ts1 = round(now_s * 1e9)
+            self._queue(mavlink2.MAVLink_timesync_message(0, ts1))
+            self._timesync_sent[ts1] = now_s
+            for old in [k for k, t in self._timesync_sent.items() if now_s - t > RTT_MAX_S]:
+                del self._timesync_sent[old]
+                self._timesync_answered.append(False)
+            self._next_timesync_s = now_s + TIMESYNC_PERIOD_S
         if now_s >= self._next_heartbeat_s:
             self._queue(mavlink2.MAVLink_heartbeat_message(
                 mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID,
@@ -715,6 +735,36 @@ class MavlinkSession(DatagramSession):
         if pending is not None:
             self._events.put(ParamSetResolved(pending.request_id, name, value, pending.value))
 
+    def _on_timesync(self, m: mavlink2.MAVLink_message, now_s: float) -> None:
+        """A reply (``tc1 != 0``) to one of our requests gives a round trip; requests
+        from the vehicle and replies to requests we did not send are not used."""
+        sent = self._timesync_sent.pop(int(m.ts1), None) if m.tc1 != 0 else None
+        if sent is None:
+            self._accept()
+            return
+        rtt = now_s - sent
+        if 0.0 <= rtt <= RTT_MAX_S:
+            self._rtt_samples.append(rtt)
+            self._timesync_answered.append(True)
+        self._accept()
+
+    @property
+    def link_rtt_s(self) -> float | None:
+        """The vehicle link's round trip (largest of the last RTT_WINDOW TIMESYNC
+        exchanges), s; None before the first reply."""
+        return max(self._rtt_samples) if self._rtt_samples else None
+
+    @property
+    def link_loss(self) -> float | None:
+        """The one-way packet loss implied by the TIMESYNC requests of the last
+        LOSS_WINDOW that were not answered within RTT_MAX_S (a round trip crosses the
+        link twice: ``1 - sqrt(1 - round_trip_loss)``); None before 5 were resolved."""
+        n = len(self._timesync_answered)
+        if n < 5:
+            return None
+        round_trip = 1.0 - sum(self._timesync_answered) / n
+        return 1.0 - math.sqrt(max(0.0, 1.0 - round_trip))
+
     def _on_statustext(self, m: mavlink2.MAVLink_message, now_s: float) -> None:
         text = m.text if isinstance(m.text, str) else bytes(m.text).decode("utf-8", "replace")
         self._accept()
@@ -728,4 +778,5 @@ _HANDLERS = {
     "COMMAND_ACK": MavlinkSession._on_command_ack,
     "PARAM_VALUE": MavlinkSession._on_param_value,
     "STATUSTEXT": MavlinkSession._on_statustext,
+    "TIMESYNC": MavlinkSession._on_timesync,
 }

@@ -111,6 +111,8 @@ class VehicleStatus:
     mode_raw: str | None = None
     landed_state: str | None = None  # on_ground | in_air | takeoff | landing | undefined
     system_id: int | None = None
+    link_rtt_s: float | None = None  # measured round trip (TIMESYNC), None: not measured
+    link_loss: float | None = None  # one-way loss implied by unanswered TIMESYNC requests
 
 
 @runtime_checkable

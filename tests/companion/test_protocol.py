@@ -581,3 +581,41 @@ def test_counters_have_the_cli_keys():
     assert s.counters() == {"received": 0, "rejected": {
         "malformed": 0, "unsigned": 0, "bad_signature": 0, "replayed": 0,
         "invalid_values": 0, "gated": 0}}
+
+
+# ----------------------------------------------------------------------------- timesync
+
+
+def test_timesync_round_trip_and_loss():
+    """Once a vehicle is known, a TIMESYNC request goes out every second; a reply
+    (tc1 != 0, our ts1) gives the round trip, the largest of the last ten is reported;
+    unanswered requests become the one-way loss; requests from the vehicle and replies
+    to requests never sent are not round trips."""
+    s, peer, clock = connected_session()
+    assert s.link_rtt_s is None and s.link_loss is None
+    rtts = [0.12, 0.40, 0.25]
+    for rtt in rtts:
+        clock.now += 1.0
+        (req,) = sent_of(s, clock.now, "TIMESYNC")
+        assert req.tc1 == 0
+        clock.now += rtt
+        s.receive_datagram(peer.pack(mavlink2.MAVLink_timesync_message(123, req.ts1)),
+                           VEHICLE, clock.now)
+    assert s.link_rtt_s == pytest.approx(0.40)
+    # a vehicle's own request (tc1 = 0) and a reply to nothing we sent: no round trip
+    s.receive_datagram(peer.pack(mavlink2.MAVLink_timesync_message(0, 5)), VEHICLE, clock.now)
+    s.receive_datagram(peer.pack(mavlink2.MAVLink_timesync_message(9, 77)), VEHICLE, clock.now)
+    assert s.link_rtt_s == pytest.approx(0.40)
+    # ten requests, the odd ones answered: half the round trips lost
+    for i in range(10):
+        clock.now += 1.0
+        (req,) = sent_of(s, clock.now, "TIMESYNC")
+        if i % 2:
+            s.receive_datagram(peer.pack(mavlink2.MAVLink_timesync_message(1, req.ts1)),
+                               VEHICLE, clock.now + 0.1)
+    clock.now += 5.0
+    sent_of(s, clock.now, "TIMESYNC")  # expires the unanswered ones
+    answered = 3 + 5
+    lost = 5 + 1  # and the first request, sent on connection, never answered
+    round_trip = lost / (answered + lost)
+    assert s.link_loss == pytest.approx(1 - math.sqrt(1 - round_trip))
