@@ -102,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     from companion.run_commands import add_run_parsers
 
     add_run_parsers(sub)
+    from companion.campaign_cli import add_campaign_parser
+
+    add_campaign_parser(sub)
     return p
 
 
@@ -285,8 +288,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return demo(args, _load(args.mission))
 
 
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from companion.campaign_cli import cmd_campaign as campaign
+
+    return campaign(args)
+
+
 COMMANDS = {"validate": cmd_validate, "simulate": cmd_simulate, "compare": cmd_compare,
-            "sitl": cmd_sitl, "run": cmd_run, "demo": cmd_demo}
+            "sitl": cmd_sitl, "run": cmd_run, "demo": cmd_demo, "campaign": cmd_campaign}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

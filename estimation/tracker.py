@@ -116,10 +116,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from filterpy.kalman import IMMEstimator, KalmanFilter
-from scipy.linalg import block_diag, eigh, logm
+from scipy.linalg import eigh, logm
 from scipy.stats import chi2
 
 from estimation.target_estimate import TargetEstimate
@@ -132,6 +133,35 @@ FADE_MAX = 1e4  # largest fading factor a manoeuvre may apply to the prior covar
 CV_ACCEL_HOLD_VAR = 1e-8  # [(m/s^2)^2]: variance of the held-at-zero CV acceleration
 MODE_PROB_FLOOR = 1e-12  # keeps every cbar_j > 0 (filterpy divides by it when mixing)
 _I3 = np.eye(3)
+_DT_CACHE_MAX = 16  # distinct intervals remembered per tracker (F, Q and M(dt))
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def _H(dim_z: int, dim_x: int) -> np.ndarray:
+    """Measurement matrix of position (dim_z 3) or position and velocity (6)."""
+    H = np.zeros((dim_z, dim_x))
+    H[:, 0:dim_z] = np.eye(dim_z)
+    return _read_only(H)
+
+
+_HS = {(dz, dx): _H(dz, dx) for dz in (3, 6) for dx in (6, 9)}
+
+
+def _block_diag(*blocks: np.ndarray) -> np.ndarray:
+    """``scipy.linalg.block_diag`` of square float blocks, the same values without its
+    per-call overhead (~0.25 ms, a sizeable share of one update)."""
+    n = sum(b.shape[0] for b in blocks)
+    out = np.zeros((n, n))
+    i = 0
+    for b in blocks:
+        k = b.shape[0]
+        out[i:i + k, i:i + k] = b
+        i += k
+    return out
 # Variances of a uniformly distributed angle: what "nothing known" means for the
 # flight-path angle mu in [-pi/2, pi/2] and the heading varpi in (-pi, pi].
 MU_VAR_CAP = math.pi**2 / 12.0
@@ -203,14 +233,17 @@ def Q_ca(dt: float, jerk_psd: float) -> np.ndarray:
 def _as_cov3(R: object, what: str) -> np.ndarray:
     """Per-axis variances (3,) or a 3x3 matrix -> a symmetric positive-definite 3x3."""
     R = np.asarray(R, dtype=float)
-    if R.shape == (3,):
+    diagonal = R.shape == (3,)
+    if diagonal:
         R = np.diag(R)
     if R.shape != (3, 3):
         raise _Invalid(f"{what} must have shape (3,) or (3, 3), not {R.shape}")
     if not np.all(np.isfinite(R)):
         raise _Invalid(f"non-finite {what}")
     R = 0.5 * (R + R.T)
-    if np.linalg.eigvalsh(R)[0] <= 0.0:
+    # a diagonal matrix's eigenvalues are its diagonal (no eigensolver needed)
+    smallest = float(np.min(np.diag(R))) if diagonal else np.linalg.eigvalsh(R)[0]
+    if smallest <= 0.0:
         raise _Invalid(f"{what} is not positive definite")
     return R
 
@@ -285,7 +318,17 @@ class _KalmanFilter(KalmanFilter):
 
 
 def _mode_generator(M: np.ndarray, T: float) -> np.ndarray:
-    """Continuous-time generator G with ``expm(G T) = M``; ValueError if none exists."""
+    """Continuous-time generator G with ``expm(G T) = M``; ValueError if none exists.
+
+    Cached per (M, T): scipy's ``logm`` costs ~50 ms, which every new tracker (every
+    run of a campaign) would otherwise pay."""
+    M = np.asarray(M, dtype=float)
+    return _mode_generator_cached(M.tobytes(), M.shape, float(T)).copy()
+
+
+@lru_cache(maxsize=32)
+def _mode_generator_cached(data: bytes, shape: tuple[int, ...], T: float) -> np.ndarray:
+    M = np.frombuffer(data, dtype=float).reshape(shape)
     if M.ndim != 2 or M.shape[0] != M.shape[1]:
         raise ValueError(f"mode_transition must be square, not {M.shape}")
     if np.any(M < 0.0) or np.any(M > 1.0) or not np.allclose(M.sum(axis=1), 1.0, atol=1e-9):
@@ -411,7 +454,9 @@ class TargetTracker:
         self._G = _mode_generator(M, self.mode_transition_dt_s)
 
         self.kf: KalmanFilter | IMMEstimator | None = None
-        self._fq_cache: tuple[float, list[tuple[np.ndarray, np.ndarray]]] | None = None
+        # per interval dt: a regular rate gives a few distinct floats (t - t_prev rounds)
+        self._fq_cache: dict[float, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self._M_cache: dict[float, np.ndarray] = {}
         self._t: float | None = None
         self._t_last_update: float | None = None
         self._n_gated_run = 0
@@ -456,29 +501,41 @@ class TargetTracker:
         For the 2-mode generator ``G = [[-a, a], [b, -b]]`` this is
         ``Pi + exp(-(a + b) dt) (I - Pi)`` with ``Pi`` the stationary distribution
         ``[b, a] / (a + b)`` in both rows (scipy's ``expm`` costs ~2 ms a call)."""
+        dt_s = float(dt_s)
+        cached = self._M_cache.get(dt_s)
+        if cached is not None:  # a regular measurement rate repeats dt
+            return cached.copy()
         a, b = self._G[0, 1], self._G[1, 0]
         if a + b <= 0.0:
-            return np.eye(2)
-        Pi = np.array([[b, a], [b, a]]) / (a + b)
-        M = Pi + math.exp(-(a + b) * float(dt_s)) * (np.eye(2) - Pi)
-        M = np.clip(M, 0.0, 1.0)
-        return M / M.sum(axis=1, keepdims=True)
+            M = np.eye(2)
+        else:
+            Pi = np.array([[b, a], [b, a]]) / (a + b)
+            M = Pi + math.exp(-(a + b) * dt_s) * (np.eye(2) - Pi)
+            M = np.clip(M, 0.0, 1.0)
+            M = M / M.sum(axis=1, keepdims=True)
+        if len(self._M_cache) >= _DT_CACHE_MAX:
+            self._M_cache.clear()
+        self._M_cache[dt_s] = M
+        return M.copy()
 
     def _filters(self) -> list[KalmanFilter]:
         return list(self.kf.filters) if self.model == "imm" else [self.kf]
 
     def _FQ(self, dt: float) -> list[tuple[np.ndarray, np.ndarray]]:
-        """(F, Q) of each filter over ``dt``, in the order of ``_filters()``; the last
-        interval's pair is reused when ``dt`` repeats (a regular measurement rate)."""
-        if self._fq_cache is not None and self._fq_cache[0] == dt:
-            return self._fq_cache[1]
+        """(F, Q) of each filter over ``dt``, in the order of ``_filters()``; reused
+        when ``dt`` repeats exactly (a regular measurement rate: a handful of floats)."""
+        cached = self._fq_cache.get(dt)
+        if cached is not None:
+            return cached
         if self.model == "cv":
             FQ = [(F_cv(dt), Q_cv(dt, self.accel_psd))]
         elif self.model == "ca":
             FQ = [(F_ca(dt), Q_ca(dt, self.jerk_psd))]
         else:
             FQ = [(F_cv(dt, 9), Q_cv(dt, self.accel_psd, 9)), (F_ca(dt), Q_ca(dt, self.jerk_psd))]
-        self._fq_cache = (dt, FQ)
+        if len(self._fq_cache) >= _DT_CACHE_MAX:
+            self._fq_cache.clear()
+        self._fq_cache[dt] = FQ
         return FQ
 
     def _xP(self) -> tuple[np.ndarray, np.ndarray]:
@@ -596,13 +653,9 @@ class TargetTracker:
         self.predict_to(t_s)
         if v is None:
             z, R = p, Rp
-            H = np.zeros((3, self.dim_x))
-            H[:, 0:3] = _I3
         else:
-            z, R = np.concatenate([p, v]), block_diag(Rp, Rv)
-            H = np.zeros((6, self.dim_x))
-            H[0:3, 0:3] = _I3
-            H[3:6, 3:6] = _I3
+            z, R = np.concatenate([p, v]), _block_diag(Rp, Rv)
+        H = _HS[len(z), self.dim_x]
         x, P = self._xP()
         # y = z - H x ; S = H P H' + R ; NIS = y' S^-1 y  (on the combined prior)
         y = z - H @ x
@@ -708,12 +761,12 @@ class TargetTracker:
             x[3:6] = v
         Pa = self.init_accel_sigma_m_s2**2 * _I3
         if self.model == "cv":
-            self.kf = self._kf(x[:6], block_diag(Rp, Pv))
+            self.kf = self._kf(x[:6], _block_diag(Rp, Pv))
         elif self.model == "ca":
-            self.kf = self._kf(x, block_diag(Rp, Pv, Pa))
+            self.kf = self._kf(x, _block_diag(Rp, Pv, Pa))
         else:
-            cv = self._kf(x, block_diag(Rp, Pv, CV_ACCEL_HOLD_VAR * _I3))
-            ca = self._kf(x, block_diag(Rp, Pv, Pa))
+            cv = self._kf(x, _block_diag(Rp, Pv, CV_ACCEL_HOLD_VAR * _I3))
+            ca = self._kf(x, _block_diag(Rp, Pv, Pa))
             self.kf = IMMEstimator([cv, ca], self._mode_prob0.copy(),
                                    self.mode_transition_for(0.0))
         self._t = t_s
