@@ -15,6 +15,7 @@ import numpy as np
 from companion.mission_model import GuidanceSpec, VehicleSpec
 from estimation.los_covariance import los_covariance_from_parts
 from estimation.target_estimate import TargetEstimate
+from guidance.arrival import ArrivalEntry
 from guidance.baselines import APN, PPN, PurePursuit
 from guidance.frames import M_IL, los_angles
 from guidance.law import Engagement, GuidanceLaw
@@ -103,6 +104,28 @@ def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None,
     )
 
 
+def engagement(k: int, t_s: float, p_V: np.ndarray, flight: FlightState,
+               target: TargetEstimate, params: NavParams,
+               speed_m_s: float | None = None) -> Engagement:
+    """The law's inputs for this step (also what the arrival planner evaluates)."""
+    return Engagement(
+        p_V=p_V, v_V=flight.velocity, p_G=target.p_m, v_G=target.v_m_s, a_G=target.a_m_s2,
+        speed_m_s=params.speed_m_s if speed_m_s is None else speed_m_s, Ts=params.Ts,
+        k=k, t_s=t_s,
+    )
+
+
+def arrival_entry(k: int, t_s: float, p_V: np.ndarray, flight: FlightState,
+                  target: TargetEstimate, params: NavParams) -> ArrivalEntry:
+    """One vehicle's entry for :func:`guidance.arrival.plan_synchronous`: its law, this
+    step's engagement and its speed bounds (``v_max``, or the mission speed where the
+    bound is open)."""
+    v_max = params.limits.v_max_m_s
+    v_max = v_max if np.isfinite(v_max) else params.speed_m_s
+    return ArrivalEntry(params.law, engagement(k, t_s, p_V, flight, target, params),
+                        min(params.limits.v_min_m_s, v_max), v_max)
+
+
 def nav_step(
     k: int,
     t_s: float,
@@ -111,19 +134,18 @@ def nav_step(
     target: TargetEstimate,
     params: NavParams,
     v_flown: np.ndarray | None = None,
+    speed_m_s: float | None = None,
 ) -> NavStep:
     """Compute the next velocity setpoint for one vehicle.
 
     ``flight`` is the last setpoint's flight state (the limiter's reference);
     ``v_flown`` the vehicle's actual velocity where it lags the setpoint (the guard's
-    lag fan), default ``flight.velocity``. The collision guard, when the mission has a
-    map, is the last stage: no setpoint whose swept step touches an occupied cell
-    leaves this function (guidance-math §13)."""
+    lag fan), default ``flight.velocity``; ``speed_m_s`` replaces the commanded speed
+    for this step (the synchronous-arrival plan, :mod:`guidance.arrival`). The
+    collision guard, when the mission has a map, is the last stage: no setpoint whose
+    swept step touches an occupied cell leaves this function (guidance-math §13)."""
     v_V = flight.velocity
-    eng = Engagement(
-        p_V=p_V, v_V=v_V, p_G=target.p_m, v_G=target.v_m_s, a_G=target.a_m_s2,
-        speed_m_s=params.speed_m_s, Ts=params.Ts, k=k, t_s=t_s,
-    )
+    eng = engagement(k, t_s, p_V, flight, target, params, speed_m_s)
     cmd = params.law.command(eng)
     new_flight, flags = apply_limits(flight, cmd.v_cmd, params.limits, params.Ts)
     guard_action = "none"

@@ -106,8 +106,9 @@ class Navigator:
         return replace(flown, turn_sign=prev.turn_sign)
 
     def step(self, k: int, t_s: float, p_enu_m: np.ndarray, flight: FlightState,
-             estimate: TargetEstimate, v_flown: np.ndarray | None = None) -> NavStep:
-        s = nav_step(k, t_s, p_enu_m, flight, estimate, self.params, v_flown)
+             estimate: TargetEstimate, v_flown: np.ndarray | None = None,
+             speed_m_s: float | None = None) -> NavStep:
+        s = nav_step(k, t_s, p_enu_m, flight, estimate, self.params, v_flown, speed_m_s)
         self.last_step = s
         self._flight = s.flight
         return s

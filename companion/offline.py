@@ -14,9 +14,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.mission_model import Mission, VehicleSpec
-from companion.nav_step import NavStep, nav_params
+from companion.nav_step import NavStep, arrival_entry, nav_params
 from companion.navigator import Navigator, make_estimator
 from companion.world import body_contact, guard_for, occupancy_for
+from guidance.arrival import SynchronousPlanner
 from guidance.frames import los_angles
 from guidance.intercept import step_approach
 from guidance.oracle import oracle_time_piecewise
@@ -96,8 +97,8 @@ class SimulationResult:
 
 def check_supported(mission: Mission) -> None:
     """Refuse keys whose behaviour is not implemented yet rather than ignore them."""
-    if mission.arrival != "independent":
-        raise UnsupportedFeature("arrival", "synchronous arrival is not implemented yet")
+    if mission.arrival not in ("independent", "synchronous"):
+        raise UnsupportedFeature("arrival", f"{mission.arrival!r} is not implemented")
 
 
 def target_trajectory(mission: Mission) -> TargetTrajectory:
@@ -160,6 +161,7 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
 
     # the same measurement model as the SITL target publisher: rate, noise, dropouts
     sensor = MeasurementModel(mission.target.measurement, traj)
+    planner = SynchronousPlanner() if mission.arrival == "synchronous" else None
     last_sample = -1
     n_flown = 0
     for k in range(K):
@@ -175,16 +177,21 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
         samples = [m for n in range(last_sample + 1, n_now + 1)
                    if (m := sensor.measure(n)) is not None]
         last_sample = max(last_sample, n_now)
+        estimates = {}
         for i in active:
-            run, state, nav = runs[i], states[i], navigators[i]
             for sample in samples:
-                nav.measure(sample.t_s, sample.p_enu_m, sample.v_enu_m_s,
-                            sample.position_cov_diag_m2)
-            estimate = nav.estimate_at(t)
+                navigators[i].measure(sample.t_s, sample.p_enu_m, sample.v_enu_m_s,
+                                      sample.position_cov_diag_m2)
+            estimates[i] = navigators[i].estimate_at(t)
+        speeds = (synchronous_speeds(planner, k, t, states, navigators, estimates)
+                  if planner is not None else {})
+        for i in active:
+            run, state, nav, estimate = runs[i], states[i], navigators[i], estimates[i]
             if estimate is None:  # nothing seen yet: fly on as before
                 new_state = advance(state, state.flight.velocity, dt, dyns[i])
             else:
-                step = nav.step(k, t, state.p_m, state.flight, estimate, state.v_m_s)
+                step = nav.step(k, t, state.p_m, state.flight, estimate, state.v_m_s,
+                                speeds.get(i))
                 new_state = advance(state, step.v_setpoint, dt, dyns[i])
                 run.infeasible_steps += not step.feasible
                 if step.geofence:  # the fence action ends this vehicle's engagement
@@ -213,6 +220,19 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
             states[i] = new_state
     label = law or _common_law(runs)
     return SimulationResult(mission, label, runs, traj, n_flown)
+
+
+def synchronous_speeds(planner: SynchronousPlanner, k: int, t_s: float,
+                       states: list[VehicleState], navigators: list[Navigator],
+                       estimates: dict) -> dict[int, float]:
+    """This step's commanded speed per vehicle for a common arrival
+    (:class:`guidance.arrival.SynchronousPlanner`, re-planned from the current
+    estimates); vehicles with no estimate yet are left out."""
+    ids = [i for i, est in estimates.items() if est is not None]
+    plan = planner.plan(ids, [arrival_entry(k, t_s, states[i].p_m, states[i].flight,
+                                            estimates[i], navigators[i].params)
+                              for i in ids])
+    return dict(zip(ids, plan.speeds_m_s, strict=True))
 
 
 def _contact(run: VehicleRun, occ, radius_m: float, p0: np.ndarray, p1: np.ndarray) -> None:

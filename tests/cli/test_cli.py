@@ -172,12 +172,16 @@ def test_unreadable_file_and_bad_flag_exit_2(tmp_path):
     assert "magic" in proc.stderr
 
 
-def test_feature_not_yet_supported_is_refused_not_ignored(tmp_path):
-    path = tmp_path / "obst.yaml"
+def test_synchronous_arrival_with_one_vehicle_is_independent_arrival(tmp_path):
+    """``arrival: synchronous`` is flown (guidance/arrival.py); with one vehicle the
+    common time is its own best time, so the engagement is the independent one."""
+    path = tmp_path / "sync.yaml"
     path.write_text((MISSIONS / "demo.yaml").read_text() + "arrival: synchronous\n")
-    run("validate", str(path))  # a valid mission ...
-    proc = run("simulate", str(path), check_rc=2)  # ... that is not flown with the key ignored
-    assert "arrival" in proc.stderr
+    run("validate", str(path))
+    sync = json.loads(run("simulate", str(path), "--json").stdout)["vehicles"][0]
+    alone = json.loads(run("simulate", str(MISSIONS / "demo.yaml"), "--json").stdout)
+    assert sync["intercepted"]
+    assert sync["time_s"] == pytest.approx(alone["vehicles"][0]["time_s"], abs=1e-6)
 
 
 def test_help_for_every_subcommand():
