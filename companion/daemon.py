@@ -49,6 +49,7 @@ class RunConfig:
     signing_state_path: Path | None = DEFAULT_STATE_PATH
 
 
+GUARD_BUDGET_PERIODS = 0.5  # the guard's candidate search may take half a loop period
 SETPOINT_GAP_RISK = 1e-3  # the guard's stop time covers runs of lost setpoints this likely
 MAX_LOSS_ASSUMED = 0.7  # beyond this the gap estimate is capped (0.7**20 ~ 1e-3)
 
@@ -173,7 +174,8 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     # the vehicle's lag plus two loop periods plus the link's measured round trip (the
     # telemetry's age on arrival and the setpoint's delay; _engage adds it each step)
     guard = guard_for(mission, spec, occ, lagged=True,
-                      stop_time=stop_time_s(spec) + 2.0 * period)
+                      stop_time=stop_time_s(spec) + 2.0 * period,
+                      time_budget_s=GUARD_BUDGET_PERIODS * period)
     fence = None if mission.geofence is None else mission.geofence.bounds_m
     nav = Navigator(nav_params(spec, period, guard=guard, fence_m=fence),
                     make_estimator(mission.target.measurement, exact=False))

@@ -33,12 +33,13 @@ def stop_time_s(vehicle: VehicleSpec) -> float:
 
 
 def guard_for(mission: Mission, vehicle: VehicleSpec, occupancy: OccupancyMap | None,
-              lagged: bool | None = None, stop_time: float | None = None) -> Guard | None:
+              lagged: bool | None = None, stop_time: float | None = None,
+              time_budget_s: float | None = None) -> Guard | None:
     """A vehicle's guard: radius = body radius + ``map.safety_margin``.
 
     ``lagged`` (default: the vehicle model has a lag or an acceleration bound) turns on
-    the lag fan; the daemon, flying a real autopilot, always passes True and its
-    measured response time as ``stop_time``."""
+    the lag fan; the daemon, flying a real autopilot, always passes True, its
+    response time as ``stop_time`` and a ``time_budget_s`` below its loop period."""
     if occupancy is None:
         return None
     spec = map_spec(mission)
@@ -50,6 +51,7 @@ def guard_for(mission: Mission, vehicle: VehicleSpec, occupancy: OccupancyMap | 
         detection_range_m=spec.detection_range_m,
         stop_time_s=stop_time_s(vehicle) if stop_time is None else stop_time,
         lagged=lagged,
+        time_budget_s=time_budget_s,
     )
     return Guard(occupancy, cfg)
 

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,6 +92,10 @@ class GuardConfig:
     n_angle: int = 5
     n_sphere: int = 48
     speed_fractions: tuple[float, ...] = (1.0, 0.5)
+    # wall-clock budget of one step's candidate search, s (None: the check counts only).
+    # The daemon sets it below its loop period: a setpoint late by a long search is
+    # worse than a brake (the autopilot's offboard-loss failsafe would take over)
+    time_budget_s: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.radius_m) and self.radius_m > 0.0):
@@ -282,13 +287,17 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
         # the brake
         tiers = (((ahead, CLEAR_CHECKS), (0.0, SAFE_CHECKS)) if ahead > 0.0
                  else ((0.0, SAFE_CHECKS),))
+        deadline = (math.inf if cfg.time_budget_s is None
+                    else time.perf_counter() + cfg.time_budget_s)
         for look, budget in tiers:
             for f in [*ranked[:budget], brake]:
+                if time.perf_counter() > deadline:
+                    break  # out of time: the brake, uncertified ("trapped")
                 checked += 1
                 if guard.step_is_free(p_m, v_flown, f.velocity, Ts, look):
                     best = f
                     break
-            if best is not None:
+            if best is not None or time.perf_counter() > deadline:
                 break
     if best is not None and inside:
         return GuardDecision(best, "escape", checked)

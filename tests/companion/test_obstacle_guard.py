@@ -132,3 +132,26 @@ def test_every_obstacle_mission_is_intercepted_without_contact():
         assert sum(run.guard_actions.get(a, 0) for a in ("avoid", "brake")) > 0, path.name
         brute = map_from_decomposition(occ.decomposition, "brute_force")
         assert _sent_steps_touching(res, brute) == [], path.name
+
+
+def test_the_guards_time_budget_brakes_rather_than_search_late():
+    """With no time for a search (budget 0), a blocked step is answered by the brake
+    ("trapped": uncertified) after one check; without a budget the same step finds a
+    way round ("avoid"). The daemon sets the budget below its loop period."""
+    from dataclasses import replace
+
+    from companion.world import guard_for
+    from guidance.limits import FlightState
+
+    mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
+    spec = mission.vehicles[0]
+    occ = occupancy_for(mission)
+    guard = guard_for(mission, spec, occ)
+    p = np.array([40.0, 0.0, 30.0])  # 19 m before the wall (x = 59), heading into it
+    prev = FlightState.from_velocity(np.array([10.0, 0.0, 0.0]))
+    out = guard.step(p, prev.velocity, prev, prev, spec.limits, 0.05, np.array([150.0, 0, 30]))
+    assert out.action == "avoid" and out.checked > 1, out
+    guard.config = replace(guard.config, time_budget_s=0.0)
+    out = guard.step(p, prev.velocity, prev, prev, spec.limits, 0.05, np.array([150.0, 0, 30]))
+    assert out.action == "trapped" and out.checked == 1, out
+    assert out.flight.v_m_s < prev.v_m_s  # braking
