@@ -213,9 +213,9 @@ def run_ray(plan: CampaignPlan, address: str | None = None, workers: int | None 
     started = False
     if not ray.is_initialized():
         # log_to_driver off: worker output must not reach stdout (--json)
-        if address is None:  # a new local instance
-            ray.init(num_cpus=workers or default_workers(), include_dashboard=False,
-                     log_to_driver=False)
+        if address is None:  # a new local instance, even if `ray start` left one running
+            ray.init(address="local", num_cpus=workers or default_workers(),
+                     include_dashboard=False, log_to_driver=False)
         else:  # an existing cluster: it has its own resources and dashboard
             ray.init(address=address, log_to_driver=False)
         started = True

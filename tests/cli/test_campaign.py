@@ -326,6 +326,18 @@ def test_ray_gives_the_local_results_for_the_same_seeds(local_ray):
 
 
 @pytest.mark.timeout(120)
+def test_console_script_joins_a_running_cluster_with_address(local_ray, tmp_path):
+    address = local_ray.get_runtime_context().gcs_address  # the fixture's instance
+    path = write(tmp_path, mission_text())
+    args = (str(path), "--runs", "3", "--json", "--per-run", "--no-progress")
+    proc = run(*args, "--backend", "ray", "--address", address)
+    assert "Connecting to existing Ray cluster" in proc.stderr
+    joined = json.loads(proc.stdout)
+    assert joined["backend"] == "ray"
+    assert joined["per_run"] == json.loads(run(*args, "--workers", "1").stdout)["per_run"]
+
+
+@pytest.mark.timeout(120)
 def test_bad_input_found_by_a_worker_is_reported_by_every_backend(local_ray):
     # valid as a file, but the heading is not finite after k = 40: simulate refuses it
     text = mission_text().replace('"-0.6 + 0.8*sin(0.25*t)"', '"sqrt(40 - k)"')
