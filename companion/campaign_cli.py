@@ -87,17 +87,19 @@ def _rows(summary: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
 
 def print_table(result: CampaignResult, out: TextIO) -> None:
     plan = result.plan
-    header = (f"{'point':<28} {'vehicle':<10} {'runs':>6} {'hit':>7} {'t_p50':>8} "
+    labels = [", ".join(f"{k}={v}" for k, v in point.overrides) or plan.mission_name
+              for point in plan.points]
+    w = max(5, min(max(len(label) for label in labels), 64))
+    header = (f"{'point':<{w}} {'vehicle':<10} {'runs':>6} {'hit':>7} {'t_p50':>8} "
               f"{'t_p90':>8} {'t_max':>8} {'t/t*p50':>8} {'t/t*p90':>8} {'miss_p50':>9} "
               f"{'miss_p90':>9} {'coll':>5}")
     print(header, file=out)
     print("-" * len(header), file=out)
-    for p, point in enumerate(plan.points):
+    for p, label in enumerate(labels):
         s = result.point_summary(p)
-        label = ", ".join(f"{k}={v}" for k, v in point.overrides) or plan.mission_name
         for name, row in _rows(s):
             t, r, m = row["time_s"], row["time_over_oracle"], row["miss_distance_m"]
-            print(f"{label[:28]:<28} {name[:10]:<10} {plan.runs:>6} "
+            print(f"{label[:w]:<{w}} {name[:10]:<10} {plan.runs:>6} "
                   f"{row['intercept_rate']:>7.1%} {_fmt(t['p50']):>8} {_fmt(t['p90']):>8} "
                   f"{_fmt(t['max']):>8} {_fmt(r['p50'], '.3f'):>8} {_fmt(r['p90'], '.3f'):>8} "
                   f"{_fmt(m['p50'], '.3f'):>9} {_fmt(m['p90'], '.3f'):>9} "
