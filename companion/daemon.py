@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from companion.bounded import Decimated
+from companion.fleet_arrival import FleetArrival
 from companion.mission_model import Mission
 from companion.nav_step import nav_params
 from companion.navigator import Navigator, make_estimator
@@ -80,6 +81,8 @@ class RunReport:
     positions_enu: Decimated = field(default_factory=Decimated)
     target_positions_enu: Decimated = field(default_factory=Decimated)
     intercept_point_enu: np.ndarray | None = None
+    intercept_loop_s: float | None = None  # when, on the loop clock (fleets compare these)
+    synchronous_steps: int = 0  # steps flown at a synchronous-arrival speed
     log_path: Path | None = None
     occupancy: Any = None  # the mission's occupied-cell map (obstacles.occupancy)
     radius_m: float = 0.5  # vehicle body radius, for contacts and clearance
@@ -158,8 +161,18 @@ def _open_links(cfg: RunConfig, tlog: Path | None):
     else:
         vehicle = create_vehicle_link(link, backend=cfg.backend, url=cfg.vehicle_url,
                                       signer=v_signer)
-    target = create_target_source(link, url=cfg.target_url, signer=t_signer)
+    fleet = fleet_arrival(cfg)
+    target = create_target_source(link, url=cfg.target_url, signer=t_signer,
+                                  peer_system_ids=() if fleet is None else fleet.peer_system_ids)
     return vehicle, target
+
+
+def fleet_arrival(cfg: RunConfig) -> FleetArrival | None:
+    """The synchronous-arrival planner of a companion in a fleet, or None."""
+    m = cfg.mission
+    if m.arrival != "synchronous" or len(m.vehicles) < 2:
+        return None
+    return FleetArrival(m, cfg.vehicle_index, 1.0 / cfg.rate_hz)
 
 
 async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> RunReport:
@@ -259,6 +272,7 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
     loop = asyncio.get_running_loop()
     guard = nav.params.guard
     base_stop_s = 0.0 if guard is None else guard.config.stop_time_s
+    fleet = fleet_arrival(cfg)
     mission = cfg.mission
     R = mission.capture_radius_m
     sup = Supervisor(target_timeout_s=mission.link.target_timeout_s,
@@ -343,7 +357,10 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
             p_V = ned_to_enu(tel.p_ned_m) + (now - tel.arrival_s) * ned_to_enu(tel.v_ned_m_s)
             _guard_link_delay(nav, base_stop_s, status, period, report)
             flight = nav.commanded_flight or nav.flight_from_velocity(ned_to_enu(tel.v_ned_m_s))
-            step = nav.step(k, t_eng, p_V, flight, est, ned_to_enu(tel.v_ned_m_s))
+            speed = None if fleet is None else fleet.speed(
+                k, t_eng, now, p_V, flight, est, nav.params, target.peers())
+            step = nav.step(k, t_eng, p_V, flight, est, ned_to_enu(tel.v_ned_m_s), speed)
+            report.synchronous_steps += speed is not None
             k += 1
             if step.geofence and fence_hit is None:  # braked at the fence: act next tick
                 fence_hit = mission.geofence.action
@@ -371,6 +388,7 @@ async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -
                     report.intercepted = True
                     report.time_s = round(prev_t + ap.capture_s, 4)
                     report.intercept_point_enu = p_V.copy()
+                    report.intercept_loop_s = now - (t_eng - prev_t - ap.capture_s)
             else:
                 report.miss_distance_m = min(report.miss_distance_m, float(np.linalg.norm(rel)))
             if prev_p is not None:

@@ -505,10 +505,11 @@ class PymavlinkTargetSource:
                  target_system_id: int | None = None, system_id: int = DEFAULT_SYSTEM_ID,
                  component_id: int = COMPANION_COMPONENT_ID,
                  tlog_path: str | Path | None = None, queue_size: int = 256,
-                 signer: Signer | None = None) -> None:
+                 signer: Signer | None = None, peer_system_ids: Sequence[int] = ()) -> None:
         """``origin`` and ``target_system_id`` default to those of ``link`` (a mission's
         ``link`` block); one of the two ways must give them. ``signer`` signs the link
-        and requires signed target traffic."""
+        and requires signed target traffic; ``peer_system_ids``: the other vehicles
+        whose positions arrive here (synchronous arrival, :meth:`peers`)."""
         if origin is None:
             origin = link.origin if link is not None else None
         if target_system_id is None:
@@ -518,7 +519,8 @@ class PymavlinkTargetSource:
         self._shell = _UdpShell(
             lambda now: TargetSession(origin=origin, target_system_id=target_system_id,
                                       now_s=now, system_id=system_id,
-                                      component_id=component_id, signer=signer),
+                                      component_id=component_id, signer=signer,
+                                      peer_system_ids=peer_system_ids),
             url, self._on_event, tlog_path)
         self._pulse = Pulse()
         self._latest: TargetMeasurement | None = None
@@ -558,6 +560,11 @@ class PymavlinkTargetSource:
 
     def latest_target(self) -> TargetMeasurement | None:
         return self._latest
+
+    def peers(self) -> dict[int, TargetMeasurement]:
+        """The latest state of each peer vehicle, by system id (arrival time included)."""
+        core = self._shell.core
+        return dict(core.peers) if isinstance(core, TargetSession) else {}
 
     async def wait_target(self, timeout_s: float) -> TargetMeasurement:
         """The next measurement after the call."""

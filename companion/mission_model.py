@@ -149,3 +149,14 @@ class Mission:
     geofence: GeofenceSpec | None = None
     source: Path | None = None
     given_keys: frozenset[str] = frozenset()  # dotted key paths present in the file
+
+    def vehicle_system_ids(self) -> tuple[int, ...]:
+        """MAVLink system id of each vehicle over MAVLink: 1, 2, 3, ... in file order,
+        skipping ``link.target_system_id`` (the format has no per-vehicle id key; one
+        vehicle is system 1, as an autopilot's default)."""
+        ids, n = [], 1
+        while len(ids) < len(self.vehicles):
+            if n != self.link.target_system_id:
+                ids.append(n)
+            n += 1
+        return tuple(ids)

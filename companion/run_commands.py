@@ -172,9 +172,87 @@ async def demo_engagement(mission: Mission, *, autopilot: str = "px4",
     return report, harness_summary if isinstance(harness_summary, dict) else {}
 
 
+async def demo_fleet_engagement(mission: Mission, *, autopilot: str = "px4",
+                                log_dir: Path | None = None, faults=None,
+                                stop: asyncio.Event | None = None,
+                                rate_hz: float | None = None,
+                                connect_timeout_s: float = 30.0,
+                                ) -> tuple[list[RunReport], dict]:
+    """A fleet harness (one simulated vehicle per mission vehicle, each its own system
+    id and ports, :mod:`sitl_harness.fleet`) and one companion per vehicle, all in this
+    event loop on loopback. With ``arrival: synchronous`` the companions plan a common
+    arrival from the peers' positions the fleet forwards."""
+    from companion.offline import initial_state, target_trajectory
+    from sitl_harness.faults import FaultConfig
+    from sitl_harness.fleet import run_fleet
+    from sitl_harness.server import SitlOptions
+
+    n = len(mission.vehicles)
+    ports = [(_free_udp_port(), _free_udp_port()) for _ in range(n)]
+    traj = target_trajectory(mission)
+    states = [initial_state(v, traj.p_at(0)) for v in mission.vehicles]
+    options = [SitlOptions(autopilot=autopilot, vehicle_url=f"udpout://127.0.0.1:{vp}",
+                           target_url=f"udpout://127.0.0.1:{tp}", target_start="offboard",
+                           faults=faults or FaultConfig())
+               for vp, tp in ports]
+    ready, fleet_stop = asyncio.Event(), asyncio.Event()
+    fleet = asyncio.create_task(run_fleet(mission, traj, states, options,
+                                          ready=lambda f: ready.set(), stop=fleet_stop))
+    stop = stop or asyncio.Event()
+    try:
+        await asyncio.wait_for(ready.wait(), 10.0)
+        cfgs = [RunConfig(mission=mission, vehicle_url=f"udpin://127.0.0.1:{vp}",
+                          target_url=f"udpin://127.0.0.1:{tp}", vehicle_index=i,
+                          rate_hz=rate_hz or mission.link.setpoint_rate_hz,
+                          log_dir=None if log_dir is None else log_dir / mission.vehicles[i].name,
+                          connect_timeout_s=connect_timeout_s)
+                for i, (vp, tp) in enumerate(ports)]
+        reports = list(await asyncio.gather(*(run_companion(c, stop) for c in cfgs)))
+    finally:
+        fleet_stop.set()
+        try:
+            summary = await asyncio.wait_for(fleet, 10.0)
+        except Exception:
+            fleet.cancel()
+            summary = {}
+    return reports, summary
+
+
+def fleet_summary(reports: list[RunReport]) -> dict:
+    """One run-schema object for a fleet: every vehicle, the links pooled (sums, the
+    worst latency percentiles, all failsafes) and the arrival spread on the loop clock."""
+    parts = [r.summary() for r in reports]
+    out = dict(parts[0])
+    out["vehicles"] = [p["vehicles"][0] for p in parts]
+    links = [p["link"] for p in parts]
+    rejected: dict[str, int] = {}
+    for ln in links:
+        for k, v in ln["rejected"].items():
+            rejected[k] = rejected.get(k, 0) + int(v)
+
+    def worst(key: str) -> float | None:
+        xs = [ln["latency_ms"][key] for ln in links if ln["latency_ms"].get(key) is not None]
+        return max(xs) if xs else None
+
+    out["link"] = {
+        "setpoints_sent": sum(ln["setpoints_sent"] for ln in links),
+        "rate_hz": min(ln["rate_hz"] for ln in links),
+        "latency_ms": {"p50": worst("p50"), "p99": worst("p99"), "max": worst("max")},
+        "failsafes": [f for ln in links for f in ln["failsafes"]],
+        "received": sum(ln["received"] for ln in links),
+        "rejected": rejected,
+    }
+    at = [r.intercept_loop_s for r in reports if r.intercept_loop_s is not None]
+    out["arrival_spread_s"] = (round(max(at) - min(at), 4)
+                               if len(at) == len(reports) else None)
+    return out
+
+
 def cmd_demo(args: argparse.Namespace, mission: Mission) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
+    if len(mission.vehicles) > 1:
+        return _demo_fleet(args, mission, out)
     report, _ = asyncio.run(_run_with_signals(lambda stop: demo_engagement(
         mission, autopilot=args.autopilot, backend=args.backend, log_dir=out / "demo_log",
         stop=stop)))
@@ -186,6 +264,22 @@ def cmd_demo(args: argparse.Namespace, mission: Mission) -> int:
     if args.json:
         print(json.dumps(report.summary()))
     return 0 if report.intercepted else 1
+
+
+def _demo_fleet(args: argparse.Namespace, mission: Mission, out: Path) -> int:
+    """``parnav demo`` of a mission with several vehicles: the fleet harness and one
+    companion per vehicle (pymavlink backend)."""
+    reports, _ = asyncio.run(_run_with_signals(lambda stop: demo_fleet_engagement(
+        mission, autopilot=args.autopilot, log_dir=out / "demo_log", stop=stop)))
+    human = sys.stderr if args.json else sys.stdout
+    for r in reports:
+        _print_report(r, human)
+    summary = fleet_summary(reports)
+    print(f"arrival ({mission.arrival}): spread {summary['arrival_spread_s']} s; "
+          f"logs: {out / 'demo_log'}", file=human)
+    if args.json:
+        print(json.dumps(summary))
+    return 0 if all(r.intercepted for r in reports) else 1
 
 
 def _plot_report(report: RunReport, mission: Mission, png: Path) -> None:

@@ -12,6 +12,11 @@ Follows mavlink-notes.md "Target telemetry":
 * GLOBAL_POSITION_INT from that system id is the common alternative: ``vx, vy, vz``
   in cm/s NED, ``alt`` in mm AMSL, stamped with ``time_boot_ms``.
 
+With ``peer_system_ids`` (synchronous arrival, several vehicles), GLOBAL_POSITION_INT
+from those systems (the other pursuers, forwarded as a MAVLink router or a ground
+station forwards a swarm's positions) updates :attr:`TargetSession.peers` instead:
+position and velocity per peer, validated like the target's; never a measurement.
+
 Messages from any other system id are ignored and counted as ``gated``; NaN, inf or
 impossible values count as ``invalid_values``; broken packets as ``malformed``; with a
 ``signer`` (MAVLink 2 signing, :mod:`companion.signing`) unsigned, badly signed and
@@ -70,7 +75,7 @@ class TargetSession(DatagramSession):
     def __init__(self, *, origin: GeodeticOrigin | Sequence[float], target_system_id: int,
                  now_s: float = 0.0, system_id: int = DEFAULT_SYSTEM_ID,
                  component_id: int = COMPANION_COMPONENT_ID, signer: Signer | None = None,
-                 ) -> None:
+                 peer_system_ids: Sequence[int] = ()) -> None:
         if not 1 <= target_system_id <= 255:
             raise ValueError(f"target_system_id must be 1..255, got {target_system_id}")
         self.origin = origin if isinstance(origin, GeodeticOrigin) else GeodeticOrigin(
@@ -84,6 +89,8 @@ class TargetSession(DatagramSession):
         self.latest: TargetMeasurement | None = None
         self.measurements = 0
         self.fields_dropped = 0  # impossible optional fields (acc) dropped, message kept
+        self.peer_system_ids = frozenset(int(i) for i in peer_system_ids) - {target_system_id}
+        self.peers: dict[int, TargetMeasurement] = {}  # latest state of each peer vehicle
 
     # ------------------------------------------------------------------ verbs
 
@@ -107,6 +114,9 @@ class TargetSession(DatagramSession):
     # ------------------------------------------------------------------ decoding
 
     def _dispatch(self, m: mavlink2.MAVLink_message, addr: Addr | None, now_s: float) -> None:
+        if m.get_srcSystem() in self.peer_system_ids:
+            self._on_peer(m, now_s)
+            return
         if m.get_srcSystem() != self.target_system_id:
             self._reject("gated", f"not from target system {self.target_system_id}", m)
             return
@@ -128,6 +138,18 @@ class TargetSession(DatagramSession):
         self.latest = meas
         self.measurements += 1
         self._events.put(TargetMeasured(meas))
+
+    def _on_peer(self, m: mavlink2.MAVLink_message, now_s: float) -> None:
+        if m.get_type() != "GLOBAL_POSITION_INT":
+            self._codec.counters.received += 1  # e.g. its heartbeat
+            return
+        try:
+            state = self._from_global_position_int(m, now_s)
+        except _Invalid as exc:
+            self._reject("invalid_values", str(exc), m)
+            return
+        self._codec.counters.received += 1
+        self.peers[m.get_srcSystem()] = state
 
     def _local_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
         if not (_all_finite(lat_deg, lon_deg, alt_m) and abs(lat_deg) <= 90.0

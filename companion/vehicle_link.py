@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import asyncio
 import re
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
@@ -164,6 +164,8 @@ class TargetSource(Protocol):
 
     def latest_target(self) -> TargetMeasurement | None: ...
 
+    def peers(self) -> dict[int, TargetMeasurement]: ...
+
     async def wait_target(self, timeout_s: float) -> TargetMeasurement: ...
 
     def measurements(self) -> AsyncIterator[TargetMeasurement]: ...
@@ -238,7 +240,8 @@ def create_vehicle_link(link: LinkSpec, *, backend: str | None = None,
 
 def create_target_source(link: LinkSpec, *, url: str | None = None,
                          tlog_path: str | Path | None = None,
-                         system_id: int = 245, signer: Signer | None = None) -> TargetSource:
+                         system_id: int = 245, signer: Signer | None = None,
+                         peer_system_ids: Sequence[int] = ()) -> TargetSource:
     """The target telemetry source of a mission's ``link`` block (always pymavlink);
     ``signer`` as for :func:`create_vehicle_link`."""
     from companion.link_pymavlink import PymavlinkTargetSource
@@ -248,7 +251,8 @@ def create_target_source(link: LinkSpec, *, url: str | None = None,
                          "(companion.signing.link_signers)")
     return PymavlinkTargetSource(url or link.target_url, origin=link.origin,
                                  target_system_id=link.target_system_id,
-                                 system_id=system_id, tlog_path=tlog_path, signer=signer)
+                                 system_id=system_id, tlog_path=tlog_path, signer=signer,
+                                 peer_system_ids=peer_system_ids)
 
 
 class Pulse:

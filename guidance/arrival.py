@@ -40,7 +40,10 @@ import numpy as np
 from guidance.law import Engagement, GuidanceLaw
 
 MEAN_WINDOW_S = 5.0  # the planner's target velocity: mean over this window, s
-BISECTION_STEPS = 20  # speed resolution (v_max - v_min) / 2^20 (~2e-5 m/s)
+KEEPING_STEPS = 12  # feasibility bisection: (v_max - v_min) / 4096
+ROOT_STEPS = 30  # regula falsi iterations at most (a handful in practice)
+ROOT_TOL = 1e-6  # relative tolerance on 1 / t_go
+SPEED_TOL_M_S = 1e-6
 MIN_CLOSING_M_S = 1e-6
 
 
@@ -98,7 +101,7 @@ def keeping_speed(entry: ArrivalEntry) -> float:
     """The least speed in ``[v_min, v_max]`` at which the law's command is feasible
     (it can copy the target's perpendicular velocity and the LOS shaping, so the LOS
     and the commanded approach angles hold); ``v_max`` if it never is. Feasibility
-    only improves with speed, so bisection finds it."""
+    only improves with speed, so bisection finds it (to (v_max - v_min) / 2^12)."""
     eng = entry.engagement
     ok = lambda v: entry.law.command(replace(eng, speed_m_s=v)).feasible  # noqa: E731
     lo, hi = entry.v_min_m_s, entry.v_max_m_s
@@ -106,7 +109,7 @@ def keeping_speed(entry: ArrivalEntry) -> float:
         return lo
     if not ok(hi):
         return hi
-    for _ in range(BISECTION_STEPS):
+    for _ in range(KEEPING_STEPS):
         mid = 0.5 * (lo + hi)
         if ok(mid):
             hi = mid
@@ -116,43 +119,65 @@ def keeping_speed(entry: ArrivalEntry) -> float:
 
 
 def speed_for_time(entry: ArrivalEntry, t_go_s: float) -> float:
-    """The speed in ``[keeping_speed, v_max]`` whose time to go is ``t_go_s``
-    (bisection; ``t_go`` falls as the speed rises), clipped to the bounds: slowing
-    down never costs a vehicle its line of sight."""
+    """The speed in ``[keeping_speed, v_max]`` whose time to go is ``t_go_s``, clipped
+    to the bounds: slowing down never costs a vehicle its line of sight.
+
+    ``1 / t_go(v)`` rises with ``v`` (and is 0 where the vehicle cannot close), so the
+    root of ``1 / t_go(v) - 1 / t_go_s`` is bracketed and found by regula falsi with
+    the Illinois modification (a few law evaluations, not a bisection's twenty)."""
     lo, hi = keeping_speed(entry), entry.v_max_m_s
-    if time_to_go_s(entry, hi) >= t_go_s:
+    target = 1.0 / t_go_s if t_go_s > 0.0 else math.inf
+    h = lambda v: 1.0 / time_to_go_s(entry, v) - target  # noqa: E731
+    h_hi = h(hi)
+    if h_hi <= 0.0:
         return hi
-    if time_to_go_s(entry, lo) <= t_go_s:
+    h_lo = h(lo)
+    if h_lo >= 0.0:
         return lo
-    for _ in range(BISECTION_STEPS):
-        mid = 0.5 * (lo + hi)
-        if time_to_go_s(entry, mid) > t_go_s:
-            lo = mid
+    side = 0
+    for _ in range(ROOT_STEPS):
+        v = (lo * h_hi - hi * h_lo) / (h_hi - h_lo)
+        h_v = h(v)
+        if abs(h_v) <= ROOT_TOL * target or hi - lo <= SPEED_TOL_M_S:
+            return v
+        if h_v > 0.0:
+            hi, h_hi = v, h_v
+            if side == 1:
+                h_lo *= 0.5
+            side = 1
         else:
-            hi = mid
-    return hi
+            lo, h_lo = v, h_v
+            if side == -1:
+                h_hi *= 0.5
+            side = -1
+    return 0.5 * (lo + hi)
+
+
+def common_time_s(entries: Sequence[ArrivalEntry]) -> tuple[float, tuple[float, ...]]:
+    """The common time (the latest of the vehicles' earliest arrivals; inf when none
+    can close) and each vehicle's earliest arrival."""
+    fastest = tuple(time_to_go_s(e, e.v_max_m_s) for e in entries)
+    finite = [t for t in fastest if math.isfinite(t)]
+    return (max(finite) if finite else math.inf), fastest
 
 
 def plan_synchronous(entries: Sequence[ArrivalEntry]) -> ArrivalPlan:
     """Speeds for a common arrival (see the module docstring)."""
     if not entries:
         return ArrivalPlan(0.0, (), (), True)
-    fastest = [time_to_go_s(e, e.v_max_m_s) for e in entries]
-    finite = [t for t in fastest if math.isfinite(t)]
-    if not finite:
-        return ArrivalPlan(math.inf, tuple(e.v_max_m_s for e in entries),
-                           tuple(fastest), False)
-    T = max(finite)
+    T, fastest = common_time_s(entries)
+    if not math.isfinite(T):
+        return ArrivalPlan(math.inf, tuple(e.v_max_m_s for e in entries), fastest, False)
     speeds, t_go = [], []
-    feasible = len(finite) == len(fastest)
+    feasible = all(math.isfinite(t) for t in fastest)
     for e, t_fast in zip(entries, fastest, strict=True):
         if not math.isfinite(t_fast):
             speeds.append(e.v_max_m_s)
             t_go.append(t_fast)
             continue
-        v = speed_for_time(e, T)
+        v = e.v_max_m_s if t_fast >= T else speed_for_time(e, T)
         t = time_to_go_s(e, v)
-        feasible &= t >= T * (1.0 - 1e-6)
+        feasible &= t >= T * (1.0 - 1e-4)
         speeds.append(v)
         t_go.append(t)
     return ArrivalPlan(T, tuple(speeds), tuple(t_go), feasible)
@@ -197,11 +222,26 @@ class SynchronousPlanner:
         self.motion = MeanMotion(window_s)
         self.last: ArrivalPlan | None = None
 
-    def plan(self, keys: Sequence[Hashable], entries: Sequence[ArrivalEntry]) -> ArrivalPlan:
-        smoothed = []
+    def _smoothed(self, keys: Sequence[Hashable],
+                  entries: Sequence[ArrivalEntry]) -> list[ArrivalEntry]:
+        out = []
         for key, e in zip(keys, entries, strict=True):
             eng = e.engagement
             v = self.motion.velocity(key, eng.t_s, eng.p_G, eng.v_G)
-            smoothed.append(replace(e, v_G_mean=v))
-        self.last = plan_synchronous(smoothed)
+            out.append(replace(e, v_G_mean=v))
+        return out
+
+    def plan(self, keys: Sequence[Hashable], entries: Sequence[ArrivalEntry]) -> ArrivalPlan:
+        """Every vehicle's speed (the offline simulator flies them all)."""
+        self.last = plan_synchronous(self._smoothed(keys, entries))
         return self.last
+
+    def own_speed(self, keys: Sequence[Hashable], entries: Sequence[ArrivalEntry]) -> float:
+        """The speed of ``entries[0]`` only (a companion flies one vehicle: the others
+        enter only through the common time), the same as ``plan(...).speeds_m_s[0]``."""
+        smoothed = self._smoothed(keys, entries)
+        T, fastest = common_time_s(smoothed)
+        own = smoothed[0]
+        if not math.isfinite(T) or not math.isfinite(fastest[0]) or fastest[0] >= T:
+            return own.v_max_m_s
+        return speed_for_time(own, T)

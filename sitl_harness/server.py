@@ -66,7 +66,9 @@ Ready = asyncio.Event | Callable[["SitlHarness"], None] | None
 @dataclass(frozen=True)
 class SitlOptions:
     """Harness settings; ``None`` dynamics take the mission's value when the file states
-    it (``vehicles[0].dynamics``) and otherwise the harness default (0.3 s, 8 m/s^2)."""
+    it (``vehicles[i].dynamics``) and otherwise the harness default (0.3 s, 8 m/s^2).
+    ``vehicle_index`` is the mission vehicle this harness simulates (a fleet runs one
+    harness per vehicle, :mod:`sitl_harness.fleet`)."""
 
     autopilot: str = "px4"  # "px4" | "ardupilot"
     vehicle_url: str = "udpout://127.0.0.1:14540"
@@ -87,6 +89,7 @@ class SitlOptions:
     unsigned: bool = False
     # where the outgoing signing timestamps persist across restarts (None: not kept)
     signing_state: str | None = None
+    vehicle_index: int = 0
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
@@ -149,15 +152,16 @@ def _is_signature_reject(msg: mavlink.MAVLink_message) -> bool:
 
 
 def _dynamics(mission: Any, opts: SitlOptions) -> tuple[float, float | None]:
-    v = mission.vehicles[0]
+    i = opts.vehicle_index
+    v = mission.vehicles[i]
     given = getattr(mission, "given_keys", frozenset())
     tau = opts.time_constant_s
     if tau is None:
-        tau = (v.dynamics.time_constant_s if "vehicles[0].dynamics.time_constant" in given
+        tau = (v.dynamics.time_constant_s if f"vehicles[{i}].dynamics.time_constant" in given
                else DEFAULT_TIME_CONSTANT_S)
     acc = opts.max_accel_m_s2
     if acc is None:
-        acc = (v.dynamics.max_accel_m_s2 if "vehicles[0].dynamics.max_accel" in given
+        acc = (v.dynamics.max_accel_m_s2 if f"vehicles[{i}].dynamics.max_accel" in given
                else DEFAULT_MAX_ACCEL_M_S2)
     if acc is not None and math.isinf(acc):
         acc = None
@@ -241,10 +245,16 @@ class _Wire:
             msgs.append(mavlink.MAVLink_bad_data(bytearray(), "truncated datagram"))
         return msgs
 
-    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+    def pack(self, msg: mavlink.MAVLink_message, as_system: int | None = None) -> bytes:
         if self._key is not None:
             self.packer.signing.timestamp = self._clock.next()
-        buf = msg.pack(self.packer)
+        own = self.packer.srcSystem
+        if as_system is not None:
+            self.packer.srcSystem = as_system
+        try:
+            buf = msg.pack(self.packer)
+        finally:
+            self.packer.srcSystem = own
         self.packer.seq = (self.packer.seq + 1) % 256
         return buf
 
@@ -262,11 +272,12 @@ class SitlHarness:
         occupancy = occupancy_of(mission)
         self.contact: ContactMonitor | None = None
         if occupancy is not None:
-            self.contact = ContactMonitor(occupancy, mission.vehicles[0].radius_m)
+            self.contact = ContactMonitor(occupancy, mission.vehicles[o.vehicle_index].radius_m)
         self.autopilot = SimulatedAutopilot(
             initial_state,
             AutopilotConfig(dialect=o.autopilot, system_id=o.system_id, origin=origin,
-                            limits=mission.vehicles[0].limits, time_constant_s=tau,
+                            limits=mission.vehicles[o.vehicle_index].limits,
+                            time_constant_s=tau,
                             max_accel_m_s2=acc),
             start=o.start, on_step=None if self.contact is None else self.contact.on_step,
             on_setpoint=None if self.contact is None else self.contact.on_setpoint)
@@ -292,6 +303,8 @@ class SitlHarness:
         self._t0 = 0.0
         self.ticks = 0
         self.late_ticks = 0
+        # called with (harness, message, wall_s) for every message the vehicle sends
+        self.on_vehicle_message: Callable[[SitlHarness, Any, float], None] | None = None
 
     # ------------------------------------------------------------------ lifecycle
     async def open(self) -> None:
@@ -343,6 +356,10 @@ class SitlHarness:
         assert self._target.udp is not None
         return self._target.udp.local_address
 
+    def wall_of(self, sim_s: float) -> float:
+        """The loop time of a simulation time (the inverse of :meth:`sim_time`)."""
+        return self._t0 + sim_s / self.options.time_scale
+
     def sim_time(self, wall_s: float | None = None) -> float:
         assert self._loop is not None
         wall = self._loop.time() if wall_s is None else wall_s
@@ -359,6 +376,8 @@ class SitlHarness:
             self.publisher.engage(ap.engaged_at_s)
         for msg in ap.tick(sim):
             self._send(self._vehicle, msg, wall_s)
+            if self.on_vehicle_message is not None:
+                self.on_vehicle_message(self, msg, wall_s)
         for msg in self.publisher.tick(sim):
             self._send(self._target, msg, wall_s)
 
@@ -380,8 +399,14 @@ class SitlHarness:
         for msg in wire.parse(data):
             core.receive(msg, sim)
 
-    def _send(self, wire: _Wire, msg: mavlink.MAVLink_message, wall_s: float) -> None:
-        for at, d in wire.fault_out.process(wire.pack(msg), wall_s):
+    def send_peer(self, msg: mavlink.MAVLink_message, system_id: int, wall_s: float) -> None:
+        """Forward another vehicle's message (as system ``system_id``) on the target
+        wire, with this link's faults and signing: the fleet's router."""
+        self._send(self._target, msg, wall_s, system_id)
+
+    def _send(self, wire: _Wire, msg: mavlink.MAVLink_message, wall_s: float,
+              as_system: int | None = None) -> None:
+        for at, d in wire.fault_out.process(wire.pack(msg, as_system), wall_s):
             if at <= wall_s:
                 assert wire.udp is not None
                 wire.udp.send(d)

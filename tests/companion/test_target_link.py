@@ -185,3 +185,29 @@ def test_heartbeat_goes_to_the_target_once_heard():
 def test_bad_target_system_id_is_a_caller_mistake():
     with pytest.raises(ValueError, match="target_system_id"):
         TargetSession(origin=ORIGIN, target_system_id=0)
+
+
+def test_peer_vehicles_positions_are_kept_apart_from_the_target():
+    """With peer_system_ids (a synchronous fleet), GLOBAL_POSITION_INT from a peer
+    updates ``peers`` and is never a target measurement; a peer's impossible values
+    are counted as invalid; a system that is neither target nor peer stays gated."""
+    s = TargetSession(origin=ORIGIN, target_system_id=2, peer_system_ids=(3, 4))
+    p = np.array([40.0, -25.0, 60.0])
+    lat_e7, lon_e7, alt = quantized_geodetic(p)
+
+    def gpi(system: int, lat: int = lat_e7) -> bytes:
+        return Target(system).pack(mavlink2.MAVLink_global_position_int_message(
+            5000, lat, lon_e7, int(alt * 1000), 0, 100, 200, -300, 0))
+
+    s.receive_datagram(gpi(3), SOURCE, 2.0)
+    assert measurements(s) == [] and s.latest is None
+    peer = s.peers[3]
+    np.testing.assert_allclose(peer.p_enu_m, p, atol=0.02)
+    np.testing.assert_allclose(peer.v_enu_m_s, [2.0, 1.0, 3.0])  # NED cm/s -> ENU m/s
+    assert peer.arrival_s == 2.0
+    s.receive_datagram(gpi(4, lat=950_000_000), SOURCE, 2.1)  # latitude 95 deg: impossible
+    assert 4 not in s.peers and s.counters()["rejected"]["invalid_values"] == 1
+    s.receive_datagram(gpi(9), SOURCE, 2.2)
+    assert 9 not in s.peers and s.counters()["rejected"]["gated"] == 1
+    s.receive_datagram(gpi(2), SOURCE, 2.3)  # the target itself is still the target
+    assert len(measurements(s)) == 1 and 2 not in s.peers

@@ -133,3 +133,19 @@ def test_example2_arrives_together_and_keeps_its_approach_angles():
         speeds = [float(np.linalg.norm(s.v_setpoint)) for s in run.steps]
         assert max(speeds) <= spec.limits.v_max_m_s + 1e-9
         assert min(speeds) >= spec.limits.v_min_m_s - 1e-9
+
+
+def test_a_companions_own_speed_is_its_share_of_the_fleet_plan():
+    """A companion computes only its own speed (SynchronousPlanner.own_speed); it is
+    the speed the full plan gives that vehicle, for each vehicle in turn."""
+    from guidance.arrival import SynchronousPlanner
+
+    v_G = [2.0, 1.0, 0.0]
+    es = [entry([0, 0, 0], [300, 200, 40], v_G, v_max=16),
+          entry([700, 0, 60], [300, 200, 40], v_G, v_max=15),
+          entry([-100, 600, 20], [300, 200, 40], v_G, v_max=14)]
+    full = SynchronousPlanner().plan([0, 1, 2], es)
+    for i in range(3):
+        order = [i] + [j for j in range(3) if j != i]
+        own = SynchronousPlanner().own_speed(order, [es[j] for j in order])
+        assert own == pytest.approx(full.speeds_m_s[i], rel=1e-5)
