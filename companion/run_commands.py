@@ -38,6 +38,9 @@ def add_run_parsers(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--backend", choices=("pymavlink", "mavsdk"), help="vehicle link backend")
     r.add_argument("--takeoff", type=float, metavar="ALT",
                    help="arm and take off to ALT metres first if the vehicle is landed")
+    r.add_argument("--vehicle-name", metavar="NAME",
+                   help="which mission vehicle this companion flies (default: the first); "
+                        "a fleet runs one companion per vehicle")
     r.add_argument("--signing-state", type=Path, metavar="FILE",
                    help="where the outgoing signing timestamp persists (link.signing_key "
                         "set; default ~/.local/state/parnav/signing_ts)")
@@ -94,6 +97,11 @@ async def _run_with_signals(coro_factory) -> RunReport:
 
 def cmd_run(args: argparse.Namespace, mission: Mission) -> int:
     link = mission.link
+    names = [v.name for v in mission.vehicles]
+    if args.vehicle_name is not None and args.vehicle_name not in names:
+        print(f"parnav run: --vehicle-name {args.vehicle_name!r}: the mission's vehicles are "
+              f"{', '.join(names)}", file=sys.stderr)
+        return 2
     cfg = RunConfig(
         mission=mission,
         vehicle_url=args.vehicle or link.vehicle_url,
@@ -103,6 +111,7 @@ def cmd_run(args: argparse.Namespace, mission: Mission) -> int:
         log_dir=args.log,
         takeoff_alt_m=args.takeoff,
         connect_timeout_s=args.connect_timeout,
+        vehicle_index=0 if args.vehicle_name is None else names.index(args.vehicle_name),
     )
     if args.signing_state is not None:
         cfg.signing_state_path = args.signing_state

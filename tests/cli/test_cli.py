@@ -187,3 +187,9 @@ def test_synchronous_arrival_with_one_vehicle_is_independent_arrival(tmp_path):
 def test_help_for_every_subcommand():
     for sub in ("validate", "simulate", "compare"):
         assert "usage" in run(sub, "--help").stdout
+
+
+def test_run_refuses_a_vehicle_name_the_mission_does_not_have():
+    proc = run("run", str(MISSIONS / "fleet" / "three_synchronous.yaml"),
+               "--vehicle-name", "nobody", "--connect-timeout", "1", check_rc=2)
+    assert "nobody" in proc.stderr and "near, mid, far" in proc.stderr
