@@ -338,6 +338,36 @@ class DatagramSession:
                                              m.get_srcComponent()))
 
 
+class StampOrder:
+    """Refuses telemetry whose own timestamp (ms) goes backwards or repeats.
+
+    A duplicated or reordered datagram (a lossy radio, a router) carries an old
+    ``time_boot_ms`` / ``timestamp``: it must not overwrite newer data. A timestamp of 0
+    means "not stamped" (some sources never stamp) and always passes. A source that
+    rebooted starts again from a small stamp: after ``RESTART_AFTER`` refusals in a row
+    the new clock is taken as the reference.
+    """
+
+    RESTART_AFTER = 5
+
+    def __init__(self) -> None:
+        self.last_ms: int | None = None
+        self._refused_in_row = 0
+
+    def check(self, stamp_ms: int) -> str | None:
+        """None to accept, else why not ("timestamp went backwards" / "duplicate")."""
+        if stamp_ms == 0:
+            return None
+        if self.last_ms is None or stamp_ms > self.last_ms:
+            self.last_ms, self._refused_in_row = stamp_ms, 0
+            return None
+        self._refused_in_row += 1
+        if self._refused_in_row >= self.RESTART_AFTER and stamp_ms < self.last_ms:
+            self.last_ms, self._refused_in_row = stamp_ms, 0  # the source restarted
+            return None
+        return "duplicate" if stamp_ms == self.last_ms else "timestamp went backwards"
+
+
 class MavlinkSession(DatagramSession):
     """The protocol core of the vehicle link. See the module docstring."""
 
@@ -376,6 +406,7 @@ class MavlinkSession(DatagramSession):
         self._timesync_sent: dict[int, float] = {}  # our ts1 (ns) -> when sent
         self._rtt_samples: deque[float] = deque(maxlen=RTT_WINDOW)
         self._timesync_answered: deque[bool] = deque(maxlen=LOSS_WINDOW)
+        self._position_order = StampOrder()
 
     # ------------------------------------------------------------------ the four verbs
     # (receive_datagram, next_event: DatagramSession)
@@ -690,6 +721,11 @@ class MavlinkSession(DatagramSession):
             return
         if np.linalg.norm(p) > MAX_POSITION_M or np.linalg.norm(v) > MAX_SPEED_M_S:
             self._reject("invalid_values", "impossible LOCAL_POSITION_NED", m)
+            return
+        why = self._position_order.check(int(m.time_boot_ms))
+        if why is not None:  # a duplicate or reordered sample: never overwrite newer data
+            self._reject("gated" if why == "duplicate" else "invalid_values",
+                         f"LOCAL_POSITION_NED {why}", m)
             return
         self._accept()
         self.telemetry = VehicleTelemetry(now_s, p, v, int(m.time_boot_ms))

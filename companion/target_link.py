@@ -17,6 +17,12 @@ from those systems (the other pursuers, forwarded as a MAVLink router or a groun
 station forwards a swarm's positions) updates :attr:`TargetSession.peers` instead:
 position and velocity per peer, validated like the target's; never a measurement.
 
+A message whose own timestamp (FOLLOW_TARGET ``timestamp``, GLOBAL_POSITION_INT
+``time_boot_ms``) repeats or goes backwards (a duplicated or reordered datagram) never
+replaces a newer one: a repeat counts as ``gated``, an older one as
+``invalid_values`` (:class:`companion.protocol.StampOrder`; 0 = unstamped passes; five
+in a row from a restarted source reset the reference).
+
 Messages from any other system id are ignored and counted as ``gated``; NaN, inf or
 impossible values count as ``invalid_values``; broken packets as ``malformed``; with a
 ``signer`` (MAVLink 2 signing, :mod:`companion.signing`) unsigned, badly signed and
@@ -44,6 +50,7 @@ from companion.protocol import (
     DatagramSession,
     EventQueue,
     MavlinkCodec,
+    StampOrder,
 )
 from companion.signing import Signer
 from guidance.frames import ned_to_enu
@@ -91,6 +98,8 @@ class TargetSession(DatagramSession):
         self.fields_dropped = 0  # impossible optional fields (acc) dropped, message kept
         self.peer_system_ids = frozenset(int(i) for i in peer_system_ids) - {target_system_id}
         self.peers: dict[int, TargetMeasurement] = {}  # latest state of each peer vehicle
+        self._order = StampOrder()  # the target's own timestamps must move forward
+        self._peer_order: dict[int, StampOrder] = {}
 
     # ------------------------------------------------------------------ verbs
 
@@ -134,6 +143,11 @@ class TargetSession(DatagramSession):
         except _Invalid as exc:
             self._reject("invalid_values", str(exc), m)
             return
+        why = self._order.check(meas.timestamp_ms)
+        if why is not None:  # duplicated or reordered: never overwrite a newer measurement
+            self._reject("gated" if why == "duplicate" else "invalid_values",
+                         f"{kind} {why}", m)
+            return
         self._codec.counters.received += 1
         self.latest = meas
         self.measurements += 1
@@ -147,6 +161,12 @@ class TargetSession(DatagramSession):
             state = self._from_global_position_int(m, now_s)
         except _Invalid as exc:
             self._reject("invalid_values", str(exc), m)
+            return
+        why = self._peer_order.setdefault(m.get_srcSystem(), StampOrder()).check(
+            state.timestamp_ms)
+        if why is not None:
+            self._reject("gated" if why == "duplicate" else "invalid_values",
+                         f"peer GLOBAL_POSITION_INT {why}", m)
             return
         self._codec.counters.received += 1
         self.peers[m.get_srcSystem()] = state

@@ -619,3 +619,16 @@ def test_timesync_round_trip_and_loss():
     lost = 5 + 1  # and the first request, sent on connection, never answered
     round_trip = lost / (answered + lost)
     assert s.link_loss == pytest.approx(1 - math.sqrt(1 - round_trip))
+
+
+def test_vehicle_position_with_an_old_timestamp_is_not_used():
+    s, peer, _ = connected_session()
+    s.receive_datagram(peer.local_position([1, 2, -3], [0, 0, 0], t_ms=2000), VEHICLE, 1.0)
+    s.receive_datagram(peer.local_position([9, 9, -9], [0, 0, 0], t_ms=1990), VEHICLE, 1.1)
+    s.receive_datagram(peer.local_position([8, 8, -8], [0, 0, 0], t_ms=2000), VEHICLE, 1.2)
+    assert s.telemetry.time_boot_ms == 2000
+    np.testing.assert_allclose(s.telemetry.p_ned_m, [1, 2, -3])
+    assert s.counters()["rejected"]["invalid_values"] == 1
+    assert s.counters()["rejected"]["gated"] == 1
+    s.receive_datagram(peer.local_position([4, 4, -4], [0, 0, 0], t_ms=2020), VEHICLE, 1.3)
+    np.testing.assert_allclose(s.telemetry.p_ned_m, [4, 4, -4])

@@ -211,3 +211,30 @@ def test_peer_vehicles_positions_are_kept_apart_from_the_target():
     assert 9 not in s.peers and s.counters()["rejected"]["gated"] == 1
     s.receive_datagram(gpi(2), SOURCE, 2.3)  # the target itself is still the target
     assert len(measurements(s)) == 1 and 2 not in s.peers
+
+
+def test_a_repeated_or_older_timestamp_never_replaces_a_newer_measurement():
+    """Duplicated / reordered datagrams carry old stamps: a repeat is gated, an older
+    one invalid; neither becomes a measurement. Unstamped (0) messages pass; a source
+    that restarted (five older stamps in a row) becomes the new reference."""
+    s, tg = session(), Target()
+    lat_e7, lon_e7, alt = quantized_geodetic(np.array([10.0, 10.0, 10.0]))
+
+    def ft(stamp: int) -> bytes:
+        return tg.follow_target(lat_e7, lon_e7, alt, timestamp_ms=stamp)
+
+    s.receive_datagram(ft(5000), SOURCE, 1.0)
+    s.receive_datagram(ft(5000), SOURCE, 1.1)  # duplicate
+    s.receive_datagram(ft(4900), SOURCE, 1.2)  # reordered
+    assert [m.timestamp_ms for m in measurements(s)] == [5000]
+    rej = s.counters()["rejected"]
+    assert (rej["gated"], rej["invalid_values"]) == (1, 1)
+    s.receive_datagram(ft(5100), SOURCE, 1.3)
+    s.receive_datagram(ft(0), SOURCE, 1.4)  # unstamped
+    assert [m.timestamp_ms for m in measurements(s)] == [5100, 0]
+    for i in range(5):  # the source rebooted: its clock starts again
+        s.receive_datagram(ft(10 + i), SOURCE, 2.0 + i)
+    got = [m.timestamp_ms for m in measurements(s)]
+    assert got == [14], got
+    s.receive_datagram(ft(15), SOURCE, 8.0)
+    assert [m.timestamp_ms for m in measurements(s)] == [15]
