@@ -553,12 +553,13 @@ def _flat(row: dict[str, Any]) -> dict[str, Any]:
 
 
 def _goal_like(x: Any, path: str, out: list[Goal], depth: int = 0) -> None:
-    """Entries with a boolean ``met`` / ``pass`` / ``meets_*`` / ``ok`` key."""
+    """Entries with a boolean ``met`` / ``pass`` / ``meets_*`` / ``*_met`` / ``ok`` key."""
     if depth > 4 or len(out) > 30:
         return
     if isinstance(x, dict):
         flags = {k: v for k, v in x.items() if isinstance(v, bool)
-                 and (k in ("met", "pass", "passed", "ok") or k.startswith("meets"))}
+                 and (k in ("met", "pass", "passed", "ok") or k.startswith("meets")
+                      or k.endswith("_met"))}
         if flags:
             scal = ", ".join(f"{k} {cell(v)}" for k, v in x.items()
                              if k not in flags and not isinstance(v, dict | list))
