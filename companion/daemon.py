@@ -25,6 +25,7 @@ from companion.fleet_arrival import FleetArrival
 from companion.mission_model import Mission
 from companion.nav_step import nav_params
 from companion.navigator import Navigator, make_estimator
+from companion.protocol import RTT_MAX_S
 from companion.run_log import JsonlLog
 from companion.signing import DEFAULT_STATE_PATH, link_signers
 from companion.supervisor import HOLD, OFFBOARD, Inputs, Supervisor
@@ -156,9 +157,17 @@ def _open_links(cfg: RunConfig, tlog: Path | None):
         from companion.link_pymavlink import PymavlinkVehicleLink
 
         # ask for LOCAL_POSITION_NED at the setpoint rate: one fresh sample per step
+        # in a fleet each companion flies one vehicle: bind to its system id (behind a
+        # router every companion would otherwise take the first heartbeat it hears)
+        want = (cfg.mission.vehicle_system_ids()[cfg.vehicle_index]
+                if len(cfg.mission.vehicles) > 1 else None)
         vehicle = PymavlinkVehicleLink(cfg.vehicle_url, tlog_path=tlog,
-                                       telemetry_rate_hz=cfg.rate_hz, signer=v_signer)
+                                       telemetry_rate_hz=cfg.rate_hz, signer=v_signer,
+                                       vehicle_system_id=want)
     else:
+        if len(cfg.mission.vehicles) > 1:
+            raise ValueError("a mission with several vehicles needs the pymavlink backend "
+                             "(each companion binds to its vehicle's system id)")
         vehicle = create_vehicle_link(link, backend=cfg.backend, url=cfg.vehicle_url,
                                       signer=v_signer)
     fleet = fleet_arrival(cfg)
@@ -256,9 +265,10 @@ def _guard_link_delay(nav: Navigator, base_stop_s: float, status, period: float,
     ``n`` periods with ``loss**n <= SETPOINT_GAP_RISK``. Without it, the fault matrix's
     wall at 300 ms latency was touched."""
     guard = nav.params.guard
-    if guard is None or status.link_rtt_s is None:
+    if guard is None or (status.link_rtt_s is None and status.link_loss is None):
         return
-    rtt = status.link_rtt_s
+    # requests lost or answered later than RTT_MAX_S and none in time: assume the worst
+    rtt = RTT_MAX_S if status.link_rtt_s is None else status.link_rtt_s
     report.link_rtt_max_s = max(report.link_rtt_max_s or 0.0, rtt)
     loss = min(status.link_loss or 0.0, MAX_LOSS_ASSUMED)
     gap = (math.ceil(math.log(SETPOINT_GAP_RISK) / math.log(loss)) * period

@@ -10,9 +10,12 @@ and flies its own speed of the plan. All companions compute the same plan from
 (nearly) the same data, so no extra message is needed: the common time is agreed by
 computing it, not by negotiating it.
 
-A peer counts while its state is fresher than ``PEER_STALE_S`` and until it has come
-within ``capture_radius + PEER_DONE_MARGIN_M`` of the target (it intercepted: it no
-longer sets the common time). Without fresh peers the vehicle flies as if alone.
+A peer counts while its state is fresher than ``PEER_STALE_S``, while it flies (an
+engaged vehicle never flies slower than its ``v_min``; one hovering below half of it
+has stopped: intercepted, failed safe, or handed to its pilot) and until it has come
+within ``capture_radius + PEER_DONE_MARGIN_M`` (+ 3 sigma of the target estimate) of
+the target (it intercepted: it no longer sets the common time). Without fresh peers
+the vehicle flies as if alone.
 Pure and synchronous: the daemon calls :meth:`FleetArrival.speed` from its step.
 """
 
@@ -62,9 +65,14 @@ class FleetArrival:
             if not 0.0 <= age <= PEER_STALE_S:
                 continue
             p = state.p_enu_m + age * state.v_enu_m_s
-            if float(np.linalg.norm(p - target.p_m)) <= self.done_range_m:
+            sigma = (0.0 if target.P is None
+                     else float(np.sqrt(max(np.trace(target.P[:3, :3]), 0.0))))
+            if float(np.linalg.norm(p - target.p_m)) <= self.done_range_m + 3.0 * sigma:
                 self.finished.add(j)
                 continue
+            v_min = self.peer_params[j].limits.v_min_m_s
+            if float(np.linalg.norm(state.v_enu_m_s)) < 0.5 * v_min:
+                continue  # not flying an engagement now
             keys.append(j)
             entries.append(arrival_entry(k, t_s, p, FlightState.from_velocity(state.v_enu_m_s),
                                          target, self.peer_params[j]))

@@ -343,29 +343,49 @@ class StampOrder:
 
     A duplicated or reordered datagram (a lossy radio, a router) carries an old
     ``time_boot_ms`` / ``timestamp``: it must not overwrite newer data. A timestamp of 0
-    means "not stamped" (some sources never stamp) and always passes. A source that
-    rebooted starts again from a small stamp: after ``RESTART_AFTER`` refusals in a row
-    the new clock is taken as the reference.
+    means "not stamped" (some sources never stamp) and always passes. ``wrap_ms``
+    (2^32 for the uint32 ``time_boot_ms``) compares modulo the counter's range, so the
+    49.7-day wrap is a step forward. A source that rebooted starts again from a small
+    stamp: after ``RESTART_AFTER`` refused stamps in a row that rise among themselves
+    and lie more than ``RESTART_BACK_MS`` behind, the new clock is the reference (a
+    flushed burst of stale datagrams is not a restart: it lies just behind).
     """
 
     RESTART_AFTER = 5
+    RESTART_BACK_MS = 10_000
 
-    def __init__(self) -> None:
+    def __init__(self, wrap_ms: int | None = None) -> None:
+        self.wrap_ms = wrap_ms
         self.last_ms: int | None = None
-        self._refused_in_row = 0
+        self._refused: list[int] = []
+
+    def _ahead(self, a: int, b: int) -> int:
+        """``a - b``, modulo the counter's range where it wraps (in (-wrap/2, wrap/2])."""
+        d = a - b
+        if self.wrap_ms is not None:
+            d %= self.wrap_ms
+            if d > self.wrap_ms // 2:
+                d -= self.wrap_ms
+        return d
 
     def check(self, stamp_ms: int) -> str | None:
         """None to accept, else why not ("timestamp went backwards" / "duplicate")."""
         if stamp_ms == 0:
             return None
-        if self.last_ms is None or stamp_ms > self.last_ms:
-            self.last_ms, self._refused_in_row = stamp_ms, 0
+        if self.last_ms is None or self._ahead(stamp_ms, self.last_ms) > 0:
+            self.last_ms, self._refused = stamp_ms, []
             return None
-        self._refused_in_row += 1
-        if self._refused_in_row >= self.RESTART_AFTER and stamp_ms < self.last_ms:
-            self.last_ms, self._refused_in_row = stamp_ms, 0  # the source restarted
+        if self._refused and self._ahead(stamp_ms, self._refused[-1]) <= 0:
+            self._refused = []  # not a new clock running: stale data
+        self._refused.append(stamp_ms)
+        if (len(self._refused) >= self.RESTART_AFTER
+                and self._ahead(self.last_ms, self._refused[0]) > self.RESTART_BACK_MS):
+            self.last_ms, self._refused = stamp_ms, []  # the source restarted
             return None
         return "duplicate" if stamp_ms == self.last_ms else "timestamp went backwards"
+
+
+UINT32_MS = 1 << 32
 
 
 class MavlinkSession(DatagramSession):
@@ -406,7 +426,7 @@ class MavlinkSession(DatagramSession):
         self._timesync_sent: dict[int, float] = {}  # our ts1 (ns) -> when sent
         self._rtt_samples: deque[float] = deque(maxlen=RTT_WINDOW)
         self._timesync_answered: deque[bool] = deque(maxlen=LOSS_WINDOW)
-        self._position_order = StampOrder()
+        self._position_order = StampOrder(UINT32_MS)
 
     # ------------------------------------------------------------------ the four verbs
     # (receive_datagram, next_event: DatagramSession)
@@ -782,6 +802,8 @@ class MavlinkSession(DatagramSession):
         if 0.0 <= rtt <= RTT_MAX_S:
             self._rtt_samples.append(rtt)
             self._timesync_answered.append(True)
+        else:
+            self._timesync_answered.append(False)  # too late to be of use: lost
         self._accept()
 
     @property

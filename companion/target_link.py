@@ -46,6 +46,7 @@ from companion.protocol import (
     HEARTBEAT_PERIOD_S,
     MAX_POSITION_M,
     MAX_SPEED_M_S,
+    UINT32_MS,
     Addr,
     DatagramSession,
     EventQueue,
@@ -63,6 +64,7 @@ CAP_POSITION = 1 << 0  # FOLLOW_TARGET est_capabilities bits (mavlink-notes)
 CAP_VELOCITY = 1 << 1
 CAP_ACCELERATION = 1 << 2
 MAX_ACCEL_M_S2 = 200.0
+PEER_COMPONENT_ID = 1  # a peer vehicle's position comes from its autopilot
 
 _NED_TO_ENU_AXES = [1, 0, 2]  # a per-axis variance only changes its order
 
@@ -98,7 +100,9 @@ class TargetSession(DatagramSession):
         self.fields_dropped = 0  # impossible optional fields (acc) dropped, message kept
         self.peer_system_ids = frozenset(int(i) for i in peer_system_ids) - {target_system_id}
         self.peers: dict[int, TargetMeasurement] = {}  # latest state of each peer vehicle
-        self._order = StampOrder()  # the target's own timestamps must move forward
+        # each message type's own timestamps must move forward (FOLLOW_TARGET's uint64
+        # timestamp and GLOBAL_POSITION_INT's uint32 time_boot_ms are different clocks)
+        self._order = {"FOLLOW_TARGET": StampOrder(), "GLOBAL_POSITION_INT": StampOrder(UINT32_MS)}
         self._peer_order: dict[int, StampOrder] = {}
 
     # ------------------------------------------------------------------ verbs
@@ -143,7 +147,7 @@ class TargetSession(DatagramSession):
         except _Invalid as exc:
             self._reject("invalid_values", str(exc), m)
             return
-        why = self._order.check(meas.timestamp_ms)
+        why = self._order[kind].check(meas.timestamp_ms)
         if why is not None:  # duplicated or reordered: never overwrite a newer measurement
             self._reject("gated" if why == "duplicate" else "invalid_values",
                          f"{kind} {why}", m)
@@ -154,6 +158,9 @@ class TargetSession(DatagramSession):
         self._events.put(TargetMeasured(meas))
 
     def _on_peer(self, m: mavlink2.MAVLink_message, now_s: float) -> None:
+        if m.get_srcComponent() != PEER_COMPONENT_ID:
+            self._reject("gated", "peer traffic not from its autopilot (component 1)", m)
+            return
         if m.get_type() != "GLOBAL_POSITION_INT":
             self._codec.counters.received += 1  # e.g. its heartbeat
             return
@@ -162,7 +169,7 @@ class TargetSession(DatagramSession):
         except _Invalid as exc:
             self._reject("invalid_values", str(exc), m)
             return
-        why = self._peer_order.setdefault(m.get_srcSystem(), StampOrder()).check(
+        why = self._peer_order.setdefault(m.get_srcSystem(), StampOrder(UINT32_MS)).check(
             state.timestamp_ms)
         if why is not None:
             self._reject("gated" if why == "duplicate" else "invalid_values",

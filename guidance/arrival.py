@@ -126,8 +126,14 @@ def speed_for_time(entry: ArrivalEntry, t_go_s: float) -> float:
     root of ``1 / t_go(v) - 1 / t_go_s`` is bracketed and found by regula falsi with
     the Illinois modification (a few law evaluations, not a bisection's twenty)."""
     lo, hi = keeping_speed(entry), entry.v_max_m_s
-    target = 1.0 / t_go_s if t_go_s > 0.0 else math.inf
-    h = lambda v: 1.0 / time_to_go_s(entry, v) - target  # noqa: E731
+    if not t_go_s > 0.0:
+        return hi  # nothing to wait for
+    target = 1.0 / t_go_s
+
+    def h(v: float) -> float:
+        t = time_to_go_s(entry, v)
+        return (math.inf if t <= 0.0 else 1.0 / t) - target
+
     h_hi = h(hi)
     if h_hi <= 0.0:
         return hi

@@ -241,6 +241,8 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
     is kept when clear; otherwise the safe candidate with the best score wins: clear
     ones first, then closing speed toward the target, then closeness to the command
     and to the side taken last time."""
+    deadline = (math.inf if guard.config.time_budget_s is None
+                else time.perf_counter() + guard.config.time_budget_s)
     p_m = np.asarray(p_m, dtype=float)
     v_flown = np.asarray(v_flown, dtype=float)
     ahead = guard.ahead_s(limits)
@@ -261,6 +263,8 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
     if inside:
         best_score = -math.inf
         for f in cands:
+            if best is not None and time.perf_counter() > deadline:
+                break  # out of time: the best escape so far
             v = f.velocity
             score = occ.clearance_m(p_m + v * Ts, max_range_m=cfg.detection_range_m)
             if math.isinf(score):
@@ -287,8 +291,6 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
         # the brake
         tiers = (((ahead, CLEAR_CHECKS), (0.0, SAFE_CHECKS)) if ahead > 0.0
                  else ((0.0, SAFE_CHECKS),))
-        deadline = (math.inf if cfg.time_budget_s is None
-                    else time.perf_counter() + cfg.time_budget_s)
         for look, budget in tiers:
             for f in [*ranked[:budget], brake]:
                 if time.perf_counter() > deadline:

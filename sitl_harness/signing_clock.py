@@ -75,6 +75,7 @@ class SigningClock:
             self._saved_until = value
         except OSError:
             self.save_errors += 1
+            self._saved_until = value  # retried by the once-a-second save, not per packet
 
     def close(self) -> None:
         """Write the last timestamp handed out (or keep the reserve if none was)."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -155,3 +156,34 @@ def test_the_guards_time_budget_brakes_rather_than_search_late():
     out = guard.step(p, prev.velocity, prev, prev, spec.limits, 0.05, np.array([150.0, 0, 30]))
     assert out.action == "trapped" and out.checked == 1, out
     assert out.flight.v_m_s < prev.v_m_s  # braking
+
+
+def test_the_daemon_widens_the_guard_by_what_the_link_adds():
+    """Stop time = base + round trip + the run of lost setpoints to expect; with no
+    reply in time but losses measured, the round trip is taken as RTT_MAX_S."""
+    from companion.daemon import RunReport, _guard_link_delay
+    from companion.nav_step import nav_params
+    from companion.navigator import Navigator
+    from companion.protocol import RTT_MAX_S
+    from companion.vehicle_link import VehicleStatus
+    from companion.world import guard_for
+
+    mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
+    spec = mission.vehicles[0]
+    guard = guard_for(mission, spec, occupancy_for(mission), lagged=True, stop_time=1.0)
+    nav = Navigator(nav_params(spec, 0.02, guard=guard))
+    report = RunReport(mission, "parallel", spec.name)
+
+    def status(rtt, loss):
+        return VehicleStatus(True, True, "offboard", False, "px4", 0.1,
+                             link_rtt_s=rtt, link_loss=loss)
+
+    _guard_link_delay(nav, 1.0, status(None, None), 0.02, report)
+    assert guard.config.stop_time_s == 1.0  # nothing measured yet
+    _guard_link_delay(nav, 1.0, status(0.4, 0.0), 0.02, report)
+    assert guard.config.stop_time_s == pytest.approx(1.4)
+    _guard_link_delay(nav, 1.0, status(0.4, 0.5), 0.02, report)
+    assert guard.config.stop_time_s == pytest.approx(1.4 + 10 * 0.02)  # 0.5**10 < 1e-3
+    _guard_link_delay(nav, 1.0, status(None, 0.9), 0.02, report)
+    assert guard.config.stop_time_s > 1.0 + RTT_MAX_S
+    assert report.link_rtt_max_s == pytest.approx(RTT_MAX_S)

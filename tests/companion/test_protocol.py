@@ -632,3 +632,18 @@ def test_vehicle_position_with_an_old_timestamp_is_not_used():
     assert s.counters()["rejected"]["gated"] == 1
     s.receive_datagram(peer.local_position([4, 4, -4], [0, 0, 0], t_ms=2020), VEHICLE, 1.3)
     np.testing.assert_allclose(s.telemetry.p_ned_m, [4, 4, -4])
+
+
+def test_timesync_replies_later_than_the_limit_count_as_lost():
+    """On a very slow link every reply comes after RTT_MAX_S: no round trip is
+    reported, but the requests count as lost (the daemon then assumes the worst)."""
+    from companion.protocol import RTT_MAX_S
+
+    s, peer, clock = connected_session()
+    for _ in range(8):
+        clock.now += 1.0
+        (req,) = sent_of(s, clock.now, "TIMESYNC")
+        s.receive_datagram(peer.pack(mavlink2.MAVLink_timesync_message(7, req.ts1)),
+                           VEHICLE, clock.now + RTT_MAX_S + 0.4)
+    assert s.link_rtt_s is None
+    assert s.link_loss is not None and s.link_loss > 0.9

@@ -215,26 +215,50 @@ def test_peer_vehicles_positions_are_kept_apart_from_the_target():
 
 def test_a_repeated_or_older_timestamp_never_replaces_a_newer_measurement():
     """Duplicated / reordered datagrams carry old stamps: a repeat is gated, an older
-    one invalid; neither becomes a measurement. Unstamped (0) messages pass; a source
-    that restarted (five older stamps in a row) becomes the new reference."""
+    one invalid; neither becomes a measurement. Unstamped (0) messages pass; a flushed
+    burst of stale datagrams is not a restart; a source that restarted (five rising
+    stamps in a row, far behind) becomes the new reference."""
     s, tg = session(), Target()
     lat_e7, lon_e7, alt = quantized_geodetic(np.array([10.0, 10.0, 10.0]))
 
     def ft(stamp: int) -> bytes:
         return tg.follow_target(lat_e7, lon_e7, alt, timestamp_ms=stamp)
 
-    s.receive_datagram(ft(5000), SOURCE, 1.0)
-    s.receive_datagram(ft(5000), SOURCE, 1.1)  # duplicate
-    s.receive_datagram(ft(4900), SOURCE, 1.2)  # reordered
-    assert [m.timestamp_ms for m in measurements(s)] == [5000]
+    s.receive_datagram(ft(50_000), SOURCE, 1.0)
+    s.receive_datagram(ft(50_000), SOURCE, 1.1)  # duplicate
+    s.receive_datagram(ft(49_900), SOURCE, 1.2)  # reordered
+    assert [m.timestamp_ms for m in measurements(s)] == [50_000]
     rej = s.counters()["rejected"]
     assert (rej["gated"], rej["invalid_values"]) == (1, 1)
-    s.receive_datagram(ft(5100), SOURCE, 1.3)
+    s.receive_datagram(ft(50_100), SOURCE, 1.3)
     s.receive_datagram(ft(0), SOURCE, 1.4)  # unstamped
-    assert [m.timestamp_ms for m in measurements(s)] == [5100, 0]
+    assert [m.timestamp_ms for m in measurements(s)] == [50_100, 0]
+    for i in range(8):  # a delayed burst of old samples, flushed at once: all refused
+        s.receive_datagram(ft(49_200 + 100 * i), SOURCE, 1.5)
+    assert measurements(s) == []
     for i in range(5):  # the source rebooted: its clock starts again
         s.receive_datagram(ft(10 + i), SOURCE, 2.0 + i)
     got = [m.timestamp_ms for m in measurements(s)]
     assert got == [14], got
     s.receive_datagram(ft(15), SOURCE, 8.0)
     assert [m.timestamp_ms for m in measurements(s)] == [15]
+
+
+def test_time_boot_ms_wraps_forward_and_clocks_are_per_message():
+    """GLOBAL_POSITION_INT's uint32 time_boot_ms wraps after 49.7 days: a step forward,
+    not backwards. FOLLOW_TARGET's timestamp is another clock: interleaved, both kept."""
+    from companion.protocol import UINT32_MS, StampOrder
+
+    order = StampOrder(UINT32_MS)
+    stamps = [2**32 - 300, 2**32 - 200, 2**32 - 100, 60, 160, 260]
+    assert [order.check(x) for x in stamps] == [None] * len(stamps)
+    s, tg = session(), Target()
+    lat_e7, lon_e7, alt = quantized_geodetic(np.array([10.0, 10.0, 10.0]))
+    for i in range(5):
+        s.receive_datagram(tg.follow_target(lat_e7, lon_e7, alt,
+                                            timestamp_ms=1_700_000_000_000 + 100 * i),
+                           SOURCE, 1.0 + i)
+        s.receive_datagram(tg.pack(mavlink2.MAVLink_global_position_int_message(
+            5000 + 100 * i, lat_e7, lon_e7, int(alt * 1000), 0, 0, 0, 0, 0)), SOURCE, 1.05 + i)
+    kinds = [m.source_msg for m in measurements(s)]
+    assert kinds.count("FOLLOW_TARGET") == 5 and kinds.count("GLOBAL_POSITION_INT") == 5

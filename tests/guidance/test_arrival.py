@@ -149,3 +149,15 @@ def test_a_companions_own_speed_is_its_share_of_the_fleet_plan():
         order = [i] + [j for j in range(3) if j != i]
         own = SynchronousPlanner().own_speed(order, [es[j] for j in order])
         assert own == pytest.approx(full.speeds_m_s[i], rel=1e-5)
+
+
+def test_a_vehicle_at_the_target_does_not_break_the_plan():
+    """Zero range (time to go 0) must not divide by zero: nothing to wait for."""
+    from guidance.arrival import SynchronousPlanner
+
+    es = [entry([300, 200, 40], [300, 200, 40], [1, 0, 0]),
+          entry([800, 200, 40], [300, 200, 40], [1, 0, 0])]
+    plan = plan_synchronous(es)
+    assert all(math.isfinite(v) for v in plan.speeds_m_s)
+    assert math.isfinite(SynchronousPlanner().own_speed([0, 1], es))
+    assert math.isfinite(SynchronousPlanner().own_speed([1, 0], es[::-1]))
