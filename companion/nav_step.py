@@ -36,6 +36,9 @@ class NavParams:
     Ts: float  # s
     guard: Guard | None = None  # the collision guard (obstacles / map), None: no map
     fence_m: np.ndarray | None = None  # geofence bounds, ENU [[min xyz], [max xyz]]
+    # compute the LOS-angle covariance (eqs 39-48 corrected) for the record; guidance
+    # does not read it, so runs that keep no record (campaigns) skip it (~17 % of a step)
+    los_covariance: bool = True
 
 
 @dataclass(frozen=True)
@@ -83,7 +86,8 @@ def build_law(spec: GuidanceSpec, negative_speed: bool = False) -> GuidanceLaw:
 
 
 def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None,
-               guard: Guard | None = None, fence_m: np.ndarray | None = None) -> NavParams:
+               guard: Guard | None = None, fence_m: np.ndarray | None = None,
+               los_covariance: bool = True) -> NavParams:
     """Parameters of the step for a mission vehicle; ``law`` overrides its own."""
     spec = vehicle.guidance if law is None else GuidanceSpec(
         law=law,
@@ -101,6 +105,7 @@ def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None,
         Ts=Ts,
         guard=guard,
         fence_m=None if fence_m is None else np.asarray(fence_m, dtype=float),
+        los_covariance=los_covariance,
     )
 
 
@@ -174,7 +179,7 @@ def nav_step(
     else:
         rho_dot = xi_dot = th_dot = 0.0
     C_LOS = None
-    if target.P is not None:
+    if target.P is not None and params.los_covariance:
         # the vehicle's own position is taken as known (autopilot EKF, metre level)
         C_LOS = los_covariance_from_parts(target.p_m, p_V, target.P[:3, :3], _ZERO3)
     return NavStep(

@@ -140,7 +140,8 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
     occ = occupancy_for(mission) if occupancy is None else occupancy
     for v in mission.vehicles:
         fence = None if mission.geofence is None else mission.geofence.bounds_m
-        p = nav_params(v, Ts, law, guard=guard_for(mission, v, occ), fence_m=fence)
+        p = nav_params(v, Ts, law, guard=guard_for(mission, v, occ), fence_m=fence,
+                       los_covariance=record)
         navigators.append(Navigator(p, make_estimator(mission.target.measurement, exact=True,
                                                          kind=estimator)))
         dyns.append(VehicleDynamics(v.limits, v.dynamics.time_constant_s,
