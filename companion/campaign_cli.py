@@ -20,26 +20,7 @@ from typing import Any, TextIO
 
 from companion.campaign import CampaignInputError, CampaignResult, parse_sweep, plan_from_file
 from companion.campaign_backends import BACKENDS, run_campaign
-
-
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
-    return n
-
-
-def _seed(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is negative")
-    return n
+from companion.cli_args import non_negative_int, positive_int
 
 
 def add_campaign_parser(sub: argparse._SubParsersAction) -> None:
@@ -48,11 +29,11 @@ def add_campaign_parser(sub: argparse._SubParsersAction) -> None:
         description="N runs of the mission, run i with target.measurement.seed = seed + i; "
         "optionally over a grid of --sweep overrides (one summary per grid point).")
     c.add_argument("mission", type=Path)
-    c.add_argument("--runs", type=_positive_int, required=True, metavar="N",
+    c.add_argument("--runs", type=positive_int, required=True, metavar="N",
                    help="runs per grid point")
     c.add_argument("--backend", choices=BACKENDS, default="local",
                    help="local (this machine, a process pool) or ray (a Ray cluster)")
-    c.add_argument("--workers", type=_positive_int, metavar="K",
+    c.add_argument("--workers", type=positive_int, metavar="K",
                    help="local: processes (default: the CPUs); ray without --address: "
                         "CPUs of the local instance")
     c.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -60,14 +41,14 @@ def add_campaign_parser(sub: argparse._SubParsersAction) -> None:
                    help="a grid axis over a scalar key path of the mission format, e.g. "
                         "guidance.N=2,3,4 (every vehicle), vehicles[0].limits.M1=0.5,1, "
                         "target.speed=10,20 (repeatable: the grid is the product)")
-    c.add_argument("--seed", type=_seed, metavar="S",
+    c.add_argument("--seed", type=non_negative_int, metavar="S",
                    help="seed of run 0 (default: the mission's target.measurement.seed)")
     c.add_argument("--plot", type=Path, metavar="PNG",
                    help="write histograms of intercept time, time / oracle, miss distance")
     c.add_argument("--address", metavar="ADDR",
                    help="ray: the cluster to join (auto, or ray://HOST:10001); "
                         "default: start a local instance")
-    c.add_argument("--chunk", type=_positive_int, metavar="C",
+    c.add_argument("--chunk", type=positive_int, metavar="C",
                    help="runs per task (default: about four tasks per worker, at most 16)")
     c.add_argument("--per-run", action="store_true",
                    help="with --json: add every run's vehicle outcomes (\"per_run\")")

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
+from companion.cli_args import interval, non_negative, non_negative_int, probability
 from companion.mission import MissionError, load_mission
 from companion.mission_model import LAWS, Mission
 from companion.offline import MissionInputError, SimulationResult, simulate
@@ -82,17 +82,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="air: hovering, armed, in hold; ground: landed and disarmed")
     t.add_argument("--target-start", choices=("offboard", "now"), default="offboard",
                    help="offboard: the target waits until the vehicle enters OFFBOARD/GUIDED")
-    t.add_argument("--loss", type=_probability, default=0.0, metavar="P",
+    t.add_argument("--loss", type=probability, default=0.0, metavar="P",
                    help="drop probability per packet")
-    t.add_argument("--latency-ms", type=_non_negative, default=0.0, metavar="MS")
-    t.add_argument("--jitter-ms", type=_non_negative, default=0.0, metavar="MS")
-    t.add_argument("--duplicate", type=_probability, default=0.0, metavar="P")
-    t.add_argument("--corrupt", type=_probability, default=0.0, metavar="P",
+    t.add_argument("--latency-ms", type=non_negative, default=0.0, metavar="MS")
+    t.add_argument("--jitter-ms", type=non_negative, default=0.0, metavar="MS")
+    t.add_argument("--duplicate", type=probability, default=0.0, metavar="P")
+    t.add_argument("--corrupt", type=probability, default=0.0, metavar="P",
                    help="probability per packet of flipped bytes")
-    t.add_argument("--target-dropout", type=_interval, action="append", default=[],
+    t.add_argument("--target-dropout", type=interval, action="append", default=[],
                    metavar="START:END", help="no target data in [START, END] s of the "
                    "engagement (repeatable)")
-    t.add_argument("--seed", type=_non_negative_int, default=0, metavar="N",
+    t.add_argument("--seed", type=non_negative_int, default=0, metavar="N",
                    help="seed of the link faults")
     t.add_argument("--signing-state", type=Path, metavar="FILE",
                    default=Path("~/.local/state/parnav/sitl_signing_ts"),
@@ -116,50 +116,6 @@ def _url(text: str) -> str:
     except EndpointError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
-
-
-def _number(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(x):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    return x
-
-
-def _probability(text: str) -> float:
-    x = _number(text)
-    if not 0.0 <= x <= 1.0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a probability in [0, 1]")
-    return x
-
-
-def _non_negative(text: str) -> float:
-    x = _number(text)
-    if x < 0.0:
-        raise argparse.ArgumentTypeError(f"{text!r} is negative")
-    return x
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is negative")
-    return n
-
-
-def _interval(text: str) -> tuple[float, float]:
-    parts = text.split(":")
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected START:END in seconds")
-    start, end = _non_negative(parts[0]), _non_negative(parts[1])
-    if start > end:
-        raise argparse.ArgumentTypeError(f"{text!r}: START is after END")
-    return start, end
 
 
 def _load(path: Path) -> Mission:
