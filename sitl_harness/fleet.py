@@ -24,7 +24,7 @@ from typing import Any
 
 from sitl_harness.models.target import TargetTrajectory
 from sitl_harness.models.vehicle import VehicleState
-from sitl_harness.server import SitlHarness, SitlOptions
+from sitl_harness.server import SitlHarness, SitlOptions, tick_loop
 
 PEER_MESSAGE = "GLOBAL_POSITION_INT"
 
@@ -84,20 +84,9 @@ class SitlFleet:
 
     async def run(self, stop: asyncio.Event | None = None) -> None:
         """Tick all until ``stop`` is set or the task is cancelled (then close)."""
-        loop = asyncio.get_running_loop()
-        period = 1.0 / self.harnesses[0].options.tick_hz
-        next_t = loop.time()
         try:
-            while stop is None or not stop.is_set():
-                self.tick(loop.time())
-                next_t += period
-                delay = next_t - loop.time()
-                if delay < 0.0:
-                    for h in self.harnesses:
-                        h.late_ticks += 1
-                    next_t = loop.time()
-                    delay = 0.0
-                await asyncio.sleep(delay)
+            await tick_loop(self.tick, self.harnesses[0].options.tick_hz, stop,
+                            self.harnesses)
         finally:
             self.close()
 

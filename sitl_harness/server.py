@@ -330,19 +330,8 @@ class SitlHarness:
     async def run(self, stop: asyncio.Event | None = None) -> None:
         """Tick until ``stop`` is set or the task is cancelled (then the sockets close)."""
         assert self._loop is not None, "open() first"
-        loop = self._loop
-        period = 1.0 / self.options.tick_hz
-        next_t = loop.time()
         try:
-            while stop is None or not stop.is_set():
-                self.tick(loop.time())
-                next_t += period
-                delay = next_t - loop.time()
-                if delay < 0.0:
-                    self.late_ticks += 1
-                    next_t = loop.time()
-                    delay = 0.0
-                await asyncio.sleep(delay)
+            await tick_loop(self.tick, self.options.tick_hz, stop, [self])
         finally:
             self.close()
 
@@ -459,6 +448,25 @@ class SitlHarness:
             "delayed_dropped": self._dropped_pending,
             "obstacles": None if self.contact is None else self.contact.summary(),
         }
+
+
+async def tick_loop(tick: Callable[[float], None], tick_hz: float,
+                    stop: asyncio.Event | None, harnesses: list[SitlHarness]) -> None:
+    """Call ``tick(loop_time)`` at ``tick_hz`` on a fixed grid until ``stop`` is set; a
+    tick that overruns the grid restarts it and counts as late in every harness."""
+    loop = asyncio.get_running_loop()
+    period = 1.0 / tick_hz
+    next_t = loop.time()
+    while stop is None or not stop.is_set():
+        tick(loop.time())
+        next_t += period
+        delay = next_t - loop.time()
+        if delay < 0.0:
+            for h in harnesses:
+                h.late_ticks += 1
+            next_t = loop.time()
+            delay = 0.0
+        await asyncio.sleep(delay)
 
 
 async def run_sitl(mission: Any, trajectory: TargetTrajectory, initial_state: VehicleState,
