@@ -147,7 +147,7 @@ FAILSAFE_OUTCOMES = ("vehicle_link_lost", "pilot_override", "offboard_refused",
                      "geofence_hold", "geofence_land", "geofence_rtl")
 
 
-def _open_links(cfg: RunConfig, tlog: Path | None):
+def _open_links(cfg: RunConfig, tlog: Path | None, fleet: FleetArrival | None):
     """The vehicle link of the configured backend and the (pymavlink) target source."""
     from companion.vehicle_link import create_target_source, create_vehicle_link
 
@@ -170,7 +170,6 @@ def _open_links(cfg: RunConfig, tlog: Path | None):
                              "(each companion binds to its vehicle's system id)")
         vehicle = create_vehicle_link(link, backend=cfg.backend, url=cfg.vehicle_url,
                                       signer=v_signer)
-    fleet = fleet_arrival(cfg)
     target = create_target_source(link, url=cfg.target_url, signer=t_signer,
                                   peer_system_ids=() if fleet is None else fleet.peer_system_ids)
     return vehicle, target
@@ -210,7 +209,8 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
         report.log_path = cfg.log_dir / "flight.jsonl"
         log = JsonlLog(report.log_path)
         tlog = cfg.log_dir / "flight.tlog"
-    vehicle, target = _open_links(cfg, tlog)
+    fleet = fleet_arrival(cfg)
+    vehicle, target = _open_links(cfg, tlog, fleet)
 
     def event(text: str, severity: int = 6) -> None:
         if log:
@@ -235,7 +235,7 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
             event(f"arming and taking off to {cfg.takeoff_alt_m:.1f} m")
             await vehicle.arm(15.0)
             await vehicle.takeoff(cfg.takeoff_alt_m, 60.0)
-        await _engage(cfg, vehicle, target, nav, report, log, event, stop, period)
+        await _engage(cfg, vehicle, target, nav, report, log, event, stop, period, fleet)
     finally:
         report.counters = _merge_counters(vehicle.counters(), target.counters())
         with contextlib.suppress(Exception):
@@ -278,11 +278,11 @@ def _guard_link_delay(nav: Navigator, base_stop_s: float, status, period: float,
         guard.config = replace(guard.config, stop_time_s=want)
 
 
-async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period) -> None:
+async def _engage(cfg, vehicle, target, nav, report, log, event, stop, period,
+                  fleet: FleetArrival | None) -> None:
     loop = asyncio.get_running_loop()
     guard = nav.params.guard
     base_stop_s = 0.0 if guard is None else guard.config.stop_time_s
-    fleet = fleet_arrival(cfg)
     mission = cfg.mission
     R = mission.capture_radius_m
     sup = Supervisor(target_timeout_s=mission.link.target_timeout_s,

@@ -159,6 +159,16 @@ def speed_for_time(entry: ArrivalEntry, t_go_s: float) -> float:
     return 0.5 * (lo + hi)
 
 
+def speed_for_common_time(entry: ArrivalEntry, t_fastest_s: float, t_common_s: float) -> float:
+    """An entry's speed in a plan whose common time is ``t_common_s``: ``v_max`` for
+    the vehicle that sets it (or cannot make it) and for one that cannot close at all,
+    else the speed whose time to go is ``t_common_s``."""
+    if not math.isfinite(t_common_s) or not math.isfinite(t_fastest_s) or (
+            t_fastest_s >= t_common_s):
+        return entry.v_max_m_s
+    return speed_for_time(entry, t_common_s)
+
+
 def common_time_s(entries: Sequence[ArrivalEntry]) -> tuple[float, tuple[float, ...]]:
     """The common time (the latest of the vehicles' earliest arrivals; inf when none
     can close) and each vehicle's earliest arrival."""
@@ -177,11 +187,11 @@ def plan_synchronous(entries: Sequence[ArrivalEntry]) -> ArrivalPlan:
     speeds, t_go = [], []
     feasible = all(math.isfinite(t) for t in fastest)
     for e, t_fast in zip(entries, fastest, strict=True):
+        v = speed_for_common_time(e, t_fast, T)
         if not math.isfinite(t_fast):
-            speeds.append(e.v_max_m_s)
+            speeds.append(v)
             t_go.append(t_fast)
             continue
-        v = e.v_max_m_s if t_fast >= T else speed_for_time(e, T)
         t = time_to_go_s(e, v)
         feasible &= t >= T * (1.0 - 1e-4)
         speeds.append(v)
@@ -247,7 +257,4 @@ class SynchronousPlanner:
         enter only through the common time), the same as ``plan(...).speeds_m_s[0]``."""
         smoothed = self._smoothed(keys, entries)
         T, fastest = common_time_s(smoothed)
-        own = smoothed[0]
-        if not math.isfinite(T) or not math.isfinite(fastest[0]) or fastest[0] >= T:
-            return own.v_max_m_s
-        return speed_for_time(own, T)
+        return speed_for_common_time(smoothed[0], fastest[0], T)
