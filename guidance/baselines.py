@@ -31,6 +31,33 @@ def _geometry(eng: Engagement) -> tuple[np.ndarray, float, np.ndarray, np.ndarra
     return e, rho, v_rel, Omega
 
 
+def _geometry_batch(eng: Engagement) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_geometry` over a leading batch axis."""
+    r = np.asarray(eng.p_G, dtype=float) - np.asarray(eng.p_V, dtype=float)
+    rho = norm(r)
+    pos = rho > 0.0
+    safe = np.where(pos, rho, 1.0)
+    e = np.where(pos[:, None], r / safe[:, None], np.array([1.0, 0.0, 0.0]))
+    v_rel = np.asarray(eng.v_G, dtype=float) - np.asarray(eng.v_V, dtype=float)
+    Omega = np.where(pos[:, None], cross(r, v_rel) / (safe**2)[:, None], 0.0)
+    return e, rho, v_rel, Omega
+
+
+def _flight_direction_batch(eng: Engagement, e: np.ndarray) -> np.ndarray:
+    v = np.asarray(eng.v_V, dtype=float)
+    return np.where((norm(v) > 1e-9)[:, None], unit(v), e)
+
+
+def _turn_batch(u: np.ndarray, a_perp: np.ndarray, speed: float, Ts: float) -> np.ndarray:
+    """:func:`_turn` over a leading batch axis."""
+    mag = norm(a_perp)
+    turn = (mag >= 1e-12) & (speed > 0.0)
+    with np.errstate(all="ignore"):
+        axis = unit(cross(u, a_perp))
+        turned = rotate(u, axis, mag / speed * Ts)
+    return np.where(turn[:, None], turned, u)
+
+
 def _flight_direction(eng: Engagement, e: np.ndarray) -> np.ndarray:
     v = np.asarray(eng.v_V, dtype=float)
     return unit(v) if norm(v) > 1e-9 else e
@@ -53,6 +80,12 @@ class PurePursuit:
         e, _, _, _ = _geometry(eng)
         return LawCommand(eng.speed_m_s * e, True, "pursuit")
 
+    def command_batch(self, eng: Engagement) -> tuple[np.ndarray, np.ndarray]:
+        e, _, _, _ = _geometry_batch(eng)
+        return eng.speed_m_s * e, np.ones(len(e), dtype=bool)
+
+    batchable = None
+
 
 @dataclass(frozen=True)
 class PPN:
@@ -66,6 +99,18 @@ class PPN:
         if w > 0.0:
             u = rotate(u, Omega / w, self.N * w * eng.Ts)
         return LawCommand(eng.speed_m_s * u, True, "ppn")
+
+    def command_batch(self, eng: Engagement) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`command` over a leading batch axis: ``(v_cmd (B, 3), feasible (B,))``."""
+        e, _, _, Omega = _geometry_batch(eng)
+        u = _flight_direction_batch(eng, e)
+        w = norm(Omega)
+        turn = w > 0.0
+        axis = Omega / np.where(turn, w, 1.0)[:, None]
+        u = np.where(turn[:, None], rotate(u, axis, self.N * w * eng.Ts), u)
+        return eng.speed_m_s * u, np.ones(len(e), dtype=bool)
+
+    batchable = None
 
 
 @dataclass(frozen=True)
@@ -82,3 +127,17 @@ class APN:
         u = _flight_direction(eng, e)
         a_perp = a - dot(a, u) * u
         return LawCommand(eng.speed_m_s * _turn(u, a_perp, eng.speed_m_s, eng.Ts), True, "apn")
+
+    def command_batch(self, eng: Engagement) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`command` over a leading batch axis: ``(v_cmd (B, 3), feasible (B,))``."""
+        e, _, v_rel, Omega = _geometry_batch(eng)
+        V_c = -dot(e, v_rel)
+        a = self.N * V_c[:, None] * cross(Omega, e)
+        a_G = np.asarray(eng.a_G, dtype=float)
+        a = a + 0.5 * self.N * (a_G - dot(a_G, e)[:, None] * e)
+        u = _flight_direction_batch(eng, e)
+        a_perp = a - dot(a, u)[:, None] * u
+        u = _turn_batch(u, a_perp, eng.speed_m_s, eng.Ts)
+        return eng.speed_m_s * u, np.ones(len(e), dtype=bool)
+
+    batchable = None

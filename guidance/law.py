@@ -15,7 +15,11 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Engagement:
-    """Inputs of one guidance evaluation, ENU, SI units."""
+    """Inputs of one guidance evaluation, ENU, SI units.
+
+    For a law's ``command_batch`` the vectors carry a leading batch axis ((B, 3): one
+    row per engagement of a campaign flown in lockstep); ``speed_m_s``, ``Ts``, ``k``
+    and ``t_s`` are shared by the batch."""
 
     p_V: np.ndarray  # vehicle position, m
     v_V: np.ndarray  # vehicle velocity as flown, m/s
@@ -41,3 +45,13 @@ class GuidanceLaw(Protocol):
     name: str
 
     def command(self, eng: Engagement) -> LawCommand: ...
+
+    def command_batch(self, eng: Engagement) -> tuple[np.ndarray, np.ndarray]:
+        """``command`` over a batch: ``(v_cmd (B, 3), feasible (B,))``, the same numbers
+        row by row (tested)."""
+        ...
+
+    @property
+    def batchable(self) -> str | None:
+        """None when ``command_batch`` evaluates this law's configuration, else why not."""
+        ...

@@ -25,11 +25,16 @@ pitch manoeuvre), rotating along the great circle, so the vehicle can pass over 
 top; the heading may jump by up to pi there, which is what the singular coordinates
 mean. Outside the band eq (3) holds literally. Without rate bounds the command
 passes through unchanged, as in the paper's ideal vehicle.
+
+:func:`apply_limits_batch` is the numpy twin over a batch axis (:class:`FlightBatch`),
+for Monte Carlo campaigns that fly B runs in lockstep; ``tests/test_batch_twins.py``
+checks it against :func:`apply_limits` run by run.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -176,3 +181,163 @@ def _zenith_band(prev: FlightState, u_cmd: np.ndarray, v: float, limits: RateLim
         varpi = prev.varpi_rad
     flags = LimitFlags(speed_flag, M1=clipped, M2=False, zenith=True)
     return FlightState(v, mu, varpi, prev.turn_sign), flags
+
+
+# --- batch twin ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FlightBatch:
+    """The batch form of :class:`FlightState`: each field has shape ``(B,)``."""
+
+    v_m_s: np.ndarray
+    mu_rad: np.ndarray
+    varpi_rad: np.ndarray
+    turn_sign: np.ndarray
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """``(B, 3)``: row ``b`` is ``self.at(b).velocity``."""
+        return self.v_m_s[:, None] * direction(self.mu_rad, self.varpi_rad)
+
+    @classmethod
+    def stack(cls, states: Sequence[FlightState]) -> FlightBatch:
+        return cls(
+            np.array([s.v_m_s for s in states], dtype=float),
+            np.array([s.mu_rad for s in states], dtype=float),
+            np.array([s.varpi_rad for s in states], dtype=float),
+            np.array([s.turn_sign for s in states], dtype=float),
+        )
+
+    def at(self, b: int) -> FlightState:
+        return FlightState(float(self.v_m_s[b]), float(self.mu_rad[b]),
+                           float(self.varpi_rad[b]), float(self.turn_sign[b]))
+
+    def take(self, rows: np.ndarray) -> FlightBatch:
+        """The sub-batch of ``rows`` (integer indices or a (B,) bool mask), as copies."""
+        return FlightBatch(self.v_m_s[rows], self.mu_rad[rows], self.varpi_rad[rows],
+                           self.turn_sign[rows])
+
+    def put(self, rows: np.ndarray, sub: FlightBatch) -> FlightBatch:
+        """A copy of this batch with ``rows`` replaced by ``sub`` (the inverse of ``take``)."""
+        fields = []
+        for name in ("v_m_s", "mu_rad", "varpi_rad", "turn_sign"):
+            a = np.array(getattr(self, name), dtype=float)
+            a[rows] = getattr(sub, name)
+            fields.append(a)
+        return FlightBatch(*fields)
+
+
+def _wrap_pi_exact(a: np.ndarray) -> np.ndarray:
+    """Elementwise :func:`guidance.frames.wrap_pi` with its *scalar* semantics.
+
+    The scalar ``wrap_pi`` (what :func:`apply_limits` calls) is ``math.remainder(a, 2 pi)``
+    with ``-pi`` sent to ``pi``; the array branch of ``wrap_pi`` computes
+    ``remainder(a + pi, 2 pi) - pi`` instead, which rounds differently (by an ulp, and at
+    the +-pi boundary by 2 pi). This is CPython's ``m_remainder`` algorithm on arrays:
+    ``fmod`` and the complement ``2 pi - m`` are exact, so it is bit for bit
+    ``math.remainder``, including the half-way ties (round to the even multiple).
+    """
+    two_pi = 2.0 * math.pi
+    absx = np.abs(a)
+    m = np.fmod(absx, two_pi)
+    c = two_pi - m
+    tie = m - 2.0 * np.fmod(0.5 * (absx - m), two_pi)
+    r = np.where(m < c, m, np.where(m > c, -c, tie))
+    w = np.copysign(1.0, a) * r
+    return np.where(w == -math.pi, math.pi, w)
+
+
+def _norm3(v: np.ndarray) -> np.ndarray:
+    """``|v|`` per row, summed in the order ``np.linalg.norm`` sums one 3-vector."""
+    return np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2])
+
+
+def apply_limits_batch(prev: FlightBatch, v_cmd: np.ndarray, limits: RateLimits,
+                       Ts: float) -> tuple[FlightBatch, np.ndarray]:
+    """Batch twin of :func:`apply_limits`: ``B`` runs, one ``limits`` and one ``Ts``.
+
+    ``v_cmd`` is ``(B, 3)``. Returns the next :class:`FlightBatch` and a ``(B,)`` bool
+    array, True where any bound was active (``LimitFlags.any``). Row ``b`` equals
+    ``apply_limits(prev.at(b), v_cmd[b], limits, Ts)`` (``tests/test_batch_twins.py``
+    checks every branch run by run): every branch of the scalar function (zero and
+    vertical commands, standstill, the zenith band with its great-circle step, the
+    behind band's turn memory) is a mask here. It exists for campaign throughput;
+    the scalar form, with its per-call ``math.*``, is what the one-vehicle daemon needs
+    on its per-step hot path, so the two are kept side by side rather than merged.
+    """
+    c = np.asarray(v_cmd, dtype=float)
+    p_v = np.asarray(prev.v_m_s, dtype=float)
+    p_mu = np.asarray(prev.mu_rad, dtype=float)
+    p_varpi = np.asarray(prev.varpi_rad, dtype=float)
+    p_turn = np.asarray(prev.turn_sign, dtype=float)
+    v_c = _norm3(c)
+    eps = _EPS_REL * max(limits.v_max_m_s if math.isfinite(limits.v_max_m_s) else 1.0, 1.0)
+    lo = limits.v_min_m_s + eps
+    hi = limits.v_max_m_s - eps
+    v = np.minimum(np.maximum(v_c, lo), hi)
+    speed_flag = np.abs(v - v_c) > 2 * eps
+
+    zero = v_c == 0.0
+    mu_c, varpi_c = angles(c)
+    vertical = np.hypot(c[:, 0], c[:, 1]) <= 1e-12 * v_c
+    varpi_c = np.where(vertical, p_varpi, varpi_c)  # vertical command: hold the heading
+    standstill = p_v <= lo + eps
+
+    # eq (3) literally (also computed for the zero / zenith rows, then replaced)
+    d_mu = mu_c - p_mu
+    max_d_mu = np.where(standstill, math.inf, limits.M1_rad_s * Ts)
+    m1 = np.abs(d_mu) > max_d_mu
+    mu = p_mu + np.where(m1, np.copysign(max_d_mu, d_mu), d_mu)
+
+    d_varpi = _wrap_pi_exact(varpi_c - p_varpi)
+    behind = (np.abs(d_varpi) > math.pi - BEHIND_BAND_RAD) & (p_turn != 0.0)
+    d_varpi = np.where(behind, np.copysign(np.abs(d_varpi), p_turn), d_varpi)
+    max_d_varpi = np.where(standstill, math.inf, limits.M2_rad_s * Ts)
+    m2 = np.abs(d_varpi) > max_d_varpi
+    step = np.where(m2, np.copysign(max_d_varpi, d_varpi), d_varpi)
+    varpi = _wrap_pi_exact(p_varpi + step)
+    turn = np.where(step != 0.0, np.copysign(1.0, step), p_turn)
+    active = speed_flag | m1 | m2
+
+    # zero command: hold both angles and the turn memory
+    mu = np.where(zero, p_mu, mu)
+    varpi = np.where(zero, p_varpi, varpi)
+    turn = np.where(zero, p_turn, turn)
+    active = np.where(zero, speed_flag, active)
+
+    if limits.rate_limited:
+        zen = ~zero & ~standstill & (np.maximum(np.abs(mu_c), np.abs(p_mu)) >= MU_MAX_RAD)
+        idx = np.flatnonzero(zen)
+        if idx.size:
+            mu[idx], varpi[idx] = _zenith_band_batch(
+                p_mu[idx], p_varpi[idx], c[idx] / v_c[idx, None], limits, Ts)
+            turn[idx] = p_turn[idx]
+            active[idx] = True  # LimitFlags.zenith
+    return FlightBatch(v, mu, varpi, turn), active
+
+
+def _zenith_band_batch(p_mu: np.ndarray, p_varpi: np.ndarray, u_cmd: np.ndarray,
+                       limits: RateLimits, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Batch twin of :func:`_zenith_band`: the new ``(mu, varpi)`` of the band's rows."""
+    u0 = direction(p_mu, p_varpi)
+    cos_a = np.clip(u0[:, 0] * u_cmd[:, 0] + u0[:, 1] * u_cmd[:, 1] + u0[:, 2] * u_cmd[:, 2],
+                    -1.0, 1.0)
+    max_angle = limits.M1_rad_s * Ts
+    clipped = np.arccos(cos_a) > max_angle
+    u = u_cmd
+    ci = np.flatnonzero(clipped)
+    if ci.size:  # max_angle < pi here, so finite
+        u0c = u0[ci]
+        w = u_cmd[ci] - cos_a[ci, None] * u0c
+        n = _norm3(w)
+        back = n < 1e-12  # command straight behind: pitch up through the vertical plane
+        if back.any():
+            w[back] = direction(p_mu[ci][back] + math.pi / 2, p_varpi[ci][back])
+            n[back] = _norm3(w[back])
+        u = u_cmd.copy()
+        u[ci] = math.cos(max_angle) * u0c + math.sin(max_angle) * (w / n[:, None])
+    mu, varpi = angles(u)
+    varpi = _wrap_pi_exact(varpi)
+    varpi = np.where(np.hypot(u[:, 0], u[:, 1]) <= 1e-12, p_varpi, varpi)
+    return mu, varpi

@@ -38,20 +38,28 @@ def _perp(v: np.ndarray, e: np.ndarray) -> np.ndarray:
     return v - dot(v, e)[..., None] * e
 
 
-def parallel_velocity(e: np.ndarray, v_G: np.ndarray, v_V: float) -> tuple[np.ndarray, bool]:
+def parallel_velocity(e: np.ndarray, v_G: np.ndarray, v_V: float | np.ndarray,
+                      ) -> tuple[np.ndarray, bool | np.ndarray]:
     """§3.1: ``v_cmd = g_perp + sqrt(v_V^2 - |g_perp|^2) e`` with ``g_perp`` the target
     velocity perpendicular to the unit LOS ``e``.
 
     The relative velocity is then parallel to ``e``: both LOS rates vanish (eq 6) and
     ``rho_dot = v_G.e - sqrt(v_V^2 - |g_perp|^2) <= -(v_V - v_G)`` (Theorem 3.1 as
     corrected). Returns ``(v_cmd, feasible)``; when ``|g_perp| > v_V`` no collision
-    course exists and the fallback is pure pursuit ``v_V e``.
+    course exists and the fallback is pure pursuit ``v_V e``. With a leading batch axis
+    (``e`` of shape (B, 3), ``v_V`` a float or (B,)) ``feasible`` is a (B,) array.
     """
     g_perp = _perp(v_G, e)
     radial2 = v_V**2 - dot(g_perp, g_perp)
-    if radial2 < 0.0:
-        return v_V * e, False
-    return g_perp + np.sqrt(radial2) * e, True
+    if np.ndim(radial2) == 0:
+        if radial2 < 0.0:
+            return v_V * e, False
+        return g_perp + np.sqrt(radial2) * e, True
+    ok = radial2 >= 0.0
+    speed = np.asarray(v_V, dtype=float)[..., None]
+    v = np.where(ok[..., None], g_perp + np.sqrt(np.maximum(radial2, 0.0))[..., None] * e,
+                 speed * e)
+    return v, ok
 
 
 def table1_velocity(
@@ -106,9 +114,9 @@ def table1_velocity(
 
 def los_shaping(
     e: np.ndarray,
-    rho: float,
+    rho: float | np.ndarray,
     v_G: np.ndarray,
-    v_V: float,
+    v_V: float | np.ndarray,
     e_c: np.ndarray,
     Ts: float,
     k_L: float = K_L_DEFAULT,
@@ -122,34 +130,35 @@ def los_shaping(
     takes the closing speed below 15 % of v_V. The law then treats ``v_G + s u`` as the
     target velocity (the vehicle adds ``s u`` to what it copies), which makes the
     relative velocity ``-s u``: the LOS turns toward ``e_c`` at rate ``s omega``.
-    ``phi = 0`` gives zero, i.e. plain parallel navigation.
+    ``phi = 0`` gives zero, i.e. plain parallel navigation. Broadcasts over a leading
+    batch axis (one engagement is the batch of shape ``()``).
     """
-    cos_phi = float(np.clip(dot(e, e_c), -1.0, 1.0))
-    phi = float(np.arccos(cos_phi))
-    if phi < 1e-12 or rho <= 0.0:
-        return np.zeros(3)
-    t_raw = e_c - cos_phi * e
-    if norm(t_raw) < 1e-12:  # e_c opposite e: any perpendicular direction will do
-        t_raw = cross(e, [0.0, 0.0, 1.0])
-        if norm(t_raw) < 1e-12:
-            t_raw = cross(e, [1.0, 0.0, 0.0])
-    t_hat = unit(t_raw)
-    omega = min(k_L * phi, phi / Ts)
-    u = -rho * omega * t_hat
-    g_perp = _perp(v_G, e)
-    budget = v_V**2 - (max(float(dot(v_G, e)), 0.0) + SHAPING_RESERVE * v_V) ** 2
-    c = float(dot(g_perp, g_perp)) - budget
-    if budget <= 0.0 or c > 0.0:
-        return np.zeros(3)
-    a = float(dot(u, u))
-    b = 2.0 * float(dot(g_perp, u))
-    # largest root of a s^2 + b s + c = 0 (c <= 0, so real and >= 0)
-    s = (-b + np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
-    return float(np.clip(s, 0.0, 1.0)) * u
+    with np.errstate(all="ignore"):
+        cos_phi = np.clip(dot(e, e_c), -1.0, 1.0)
+        phi = np.arccos(cos_phi)
+        t_raw = e_c - cos_phi[..., None] * e
+        # e_c opposite e: any perpendicular direction will do
+        alt = cross(e, np.broadcast_to([0.0, 0.0, 1.0], np.shape(e)))
+        alt = np.where((norm(alt) < 1e-12)[..., None],
+                       cross(e, np.broadcast_to([1.0, 0.0, 0.0], np.shape(e))), alt)
+        t_raw = np.where((norm(t_raw) < 1e-12)[..., None], alt, t_raw)
+        t_hat = unit(t_raw)
+        omega = np.minimum(k_L * phi, phi / Ts)
+        u = -(np.asarray(rho) * omega)[..., None] * t_hat
+        g_perp = _perp(v_G, e)
+        budget = v_V**2 - (np.maximum(dot(v_G, e), 0.0) + SHAPING_RESERVE * v_V) ** 2
+        c = dot(g_perp, g_perp) - budget
+        a = dot(u, u)
+        b = 2.0 * dot(g_perp, u)
+        # largest root of a s^2 + b s + c = 0 (c <= 0, so real and >= 0)
+        s = (-b + np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
+        none = (phi < 1e-12) | (np.asarray(rho) <= 0.0) | (budget <= 0.0) | (c > 0.0)
+        s = np.where(none, 0.0, np.clip(s, 0.0, 1.0))
+        return np.where(none[..., None], 0.0, s[..., None] * u)
 
 
-def predicted_target_velocity(e: np.ndarray, rho: float, v_G: np.ndarray, a_G: np.ndarray,
-                              v_V: float) -> np.ndarray:
+def predicted_target_velocity(e: np.ndarray, rho: float | np.ndarray, v_G: np.ndarray,
+                              a_G: np.ndarray, v_V: float | np.ndarray) -> np.ndarray:
     """The predictive option (our addition, not in the paper).
 
     Plain parallel navigation assumes the target keeps its current velocity. With an
@@ -158,22 +167,20 @@ def predicted_target_velocity(e: np.ndarray, rho: float, v_G: np.ndarray, a_G: n
     ``v_G t + a_G t^2 / 2``); flying parallel navigation on that velocity aims at where
     the target will be. ``t_go = rho / closing speed`` from the plain solution, refined
     once with the predicted one and capped at ``T_GO_MAX_S``; when no collision course
-    exists the current velocity is used.
+    exists the current velocity is used. Broadcasts over a leading batch axis.
     """
     v_pn, ok = parallel_velocity(e, v_G, v_V)
-    if not ok:
-        return v_G
+    plain = np.logical_not(ok)  # rows that keep the current velocity
     v_eff = v_G
-    for _ in range(2):
-        closing = float(dot(v_pn - v_eff, e))
-        if closing <= 1e-6:
-            return v_G
-        t_go = min(rho / closing, T_GO_MAX_S)
-        v_eff = v_G + 0.5 * t_go * a_G
-        v_pn, ok = parallel_velocity(e, v_eff, v_V)
-        if not ok:
-            return v_G
-    return v_eff
+    with np.errstate(all="ignore"):
+        for _ in range(2):
+            closing = dot(v_pn - v_eff, e)
+            plain = plain | (closing <= 1e-6)
+            t_go = np.minimum(rho / closing, T_GO_MAX_S)
+            v_eff = v_G + (0.5 * t_go)[..., None] * a_G
+            v_pn, ok = parallel_velocity(e, v_eff, v_V)
+            plain = plain | np.logical_not(ok)
+    return np.where(np.asarray(plain)[..., None], v_G, v_eff)
 
 
 AngleFn = Callable[[float, float], float]
@@ -226,3 +233,35 @@ class ParallelNavigation:
         elif shaped:
             mode += "+shaping"
         return LawCommand(np.asarray(v_cmd, dtype=float), ok, mode)
+
+    def command_batch(self, eng: Engagement) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`command` for a batch of engagements (arrays with a leading batch axis,
+        one ``k`` and ``t_s``): ``(v_cmd (B, 3), feasible (B,))``. The vector form only;
+        a literal Table 1 ``case`` has no batch form (``batchable`` says so)."""
+        if self.case is not None:
+            raise ValueError("the batch form evaluates the vector form (case: auto) only")
+        r = np.asarray(eng.p_G, dtype=float) - np.asarray(eng.p_V, dtype=float)
+        rho = norm(r)
+        at_target = rho == 0.0
+        e = r / np.where(at_target, 1.0, rho)[:, None]
+        v_G = np.asarray(eng.v_G, dtype=float)
+        speed = eng.speed_m_s
+        if self.predictive:
+            v_G = predicted_target_velocity(e, rho, v_G, np.asarray(eng.a_G, dtype=float),
+                                            speed)
+        if self.los_pitch is not None or self.los_yaw is not None:
+            xi_now, th_now = los_angles(e)
+            xi_c = (np.broadcast_to(float(self.los_pitch(eng.k, eng.t_s)), rho.shape)
+                    if self.los_pitch else xi_now)
+            th_c = (np.broadcast_to(float(self.los_yaw(eng.k, eng.t_s)), rho.shape)
+                    if self.los_yaw else th_now)
+            v_G = v_G + los_shaping(e, rho, v_G, speed, direction(xi_c, th_c), eng.Ts,
+                                    self.k_L)
+        v_cmd, ok = parallel_velocity(e, v_G, speed)
+        return (np.where(at_target[:, None], 0.0, v_cmd),
+                np.where(at_target, True, ok))
+
+    @property
+    def batchable(self) -> str | None:
+        """None when :meth:`command_batch` evaluates this law, else why not."""
+        return None if self.case is None else f"case {self.case} (literal Table 1)"

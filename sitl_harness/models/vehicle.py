@@ -15,6 +15,9 @@ vehicle at a small fraction of M2.
 The model knows nothing about guidance; it only enforces what the airframe can do,
 so a MAVLink client that sends arbitrary setpoints to the harness is held to the same
 envelope as the companion's own step.
+
+:func:`advance_batch` is the numpy twin of :func:`advance` over a batch axis, for
+campaigns that fly B runs in lockstep (tested against :func:`advance` run by run).
 """
 
 from __future__ import annotations
@@ -24,7 +27,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from guidance.limits import FlightState, RateLimits, apply_limits
+from guidance.limits import (
+    FlightBatch,
+    FlightState,
+    RateLimits,
+    apply_limits,
+    apply_limits_batch,
+)
 
 
 @dataclass(frozen=True)
@@ -72,3 +81,36 @@ def advance(state: VehicleState, v_setpoint: np.ndarray, dt: float,
             v1 = v0 + dv * (cap / n)
     p1 = state.p_m + 0.5 * dt * (v0 + v1)
     return VehicleState(p1, v1, flight)
+
+
+def advance_batch(p_m: np.ndarray, v_m_s: np.ndarray, flight: FlightBatch,
+                  v_setpoint: np.ndarray, dt: float,
+                  dyn: VehicleDynamics) -> tuple[np.ndarray, np.ndarray, FlightBatch]:
+    """Batch twin of :func:`advance`: ``B`` vehicles, one ``dt`` and one ``dyn``.
+
+    ``p_m``, ``v_m_s`` and ``v_setpoint`` are ``(B, 3)``; returns the new positions,
+    actual velocities and flown :class:`~guidance.limits.FlightBatch`. Row ``b`` equals
+    ``advance(VehicleState(p_m[b], v_m_s[b], flight.at(b)), v_setpoint[b], dt, dyn)``
+    (``tests/test_batch_twins.py`` checks it run by run for the ideal vehicle, a time
+    constant and an acceleration bound). It exists for campaign throughput; the scalar
+    :func:`advance` stays the per-step path of the one-vehicle harness.
+    """
+    flight, _ = apply_limits_batch(flight, v_setpoint, dyn.limits, dt)
+    v_target = flight.velocity
+    p0 = np.asarray(p_m, dtype=float)
+    if dyn.ideal:
+        return p0 + dt * v_target, v_target, flight
+    v0 = np.asarray(v_m_s, dtype=float)
+    if dyn.time_constant_s > 0.0:
+        v1 = v_target + (v0 - v_target) * math.exp(-dt / dyn.time_constant_s)
+    else:
+        v1 = v_target
+    if dyn.max_accel_m_s2 is not None:
+        dv = v1 - v0
+        n = np.sqrt(dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1] + dv[:, 2] * dv[:, 2])
+        cap = dyn.max_accel_m_s2 * dt
+        over = n > cap
+        scale = cap / np.where(over, n, 1.0)
+        v1 = np.where(over[:, None], v0 + dv * scale[:, None], v1)
+    p1 = p0 + 0.5 * dt * (v0 + v1)
+    return p1, v1, flight
