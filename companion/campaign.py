@@ -268,6 +268,8 @@ class PointSpec:
     base_dir: Path | None
     noise_free: bool  # no measurement noise: every seed flies the same engagement
     fingerprint: str  # of (raw, base_dir): workers cache the built mission under it
+    # why the lockstep engine (companion.campaign_batch) cannot fly this point; None: it can
+    lockstep_reason: str | None = "not checked"
 
     def mission(self) -> Mission:
         return mission_from_raw(copy.deepcopy(self.raw), {}, self.file, self.base_dir)
@@ -317,6 +319,8 @@ def plan_campaign(raw: RawMission, lines: LineMap, file: str, base_dir: Path | N
         raise CampaignInputError([
             f"{file}: target.measurement.seed: seed + runs - 1 = {base_seed + runs - 1} "
             f"is outside [0, {SEED_MAX}]"])
+    from companion.campaign_batch import batch_reason
+
     problems: list[str] = []
     points: list[PointSpec] = []
     grid = itertools.product(*(s.values for s in sweeps)) if sweeps else [()]
@@ -339,8 +343,10 @@ def plan_campaign(raw: RawMission, lines: LineMap, file: str, base_dir: Path | N
             continue
         meas = mission.target.measurement
         noise_free = meas.position_sigma_m == 0.0 and meas.velocity_sigma_m_s == 0.0
+        lockstep = ("no measurement noise: the engagement is flown once" if noise_free
+                    else batch_reason(mission))
         points.append(PointSpec(index, overrides, point_raw, file, base_dir, noise_free,
-                                _fingerprint(point_raw, base_dir)))
+                                _fingerprint(point_raw, base_dir), lockstep))
     if problems:
         raise CampaignInputError(list(dict.fromkeys(problems)))
     return CampaignPlan(base.name, runs, base_seed, tuple(points),
@@ -439,6 +445,9 @@ class CampaignResult:
     wall_s: float
     runs: list[list[tuple[VehicleOutcome, ...]]] = field(default_factory=list)
     flown: int = 0  # engagements actually simulated (noise-free points fly once)
+    # engagements by engine: "lockstep" (finished by companion.campaign_batch), "single"
+    # (the one-engagement simulator), "diverted" (left the lockstep engine, flown single)
+    engine: dict[str, int] = field(default_factory=dict)
 
     def point_summary(self, p: int, per_run: bool = False) -> dict[str, Any]:
         plan = self.plan
@@ -468,12 +477,17 @@ class CampaignResult:
         """The ``--json`` object. Without a sweep: the campaign object of cli.md. With
         one: the same keys pooled over the whole grid (``runs`` = every run flown)
         plus ``"sweep"``: one campaign object per grid point, each with its
-        ``"overrides"`` ({key as given: value})."""
+        ``"overrides"`` ({key as given: value}). ``"engine"`` counts the engagements
+        simulated by each engine (:attr:`engine`)."""
         if not self.plan.swept:
-            return self.point_summary(0, per_run)
-        every = [o for point in self.runs for run in point for o in run]
-        out = self._summary(every, self.plan.total_runs)
-        out["sweep"] = [self.point_summary(p, per_run) for p in range(len(self.plan.points))]
+            out = self.point_summary(0, per_run)
+        else:
+            every = [o for point in self.runs for run in point for o in run]
+            out = self._summary(every, self.plan.total_runs)
+            out["sweep"] = [self.point_summary(p, per_run)
+                            for p in range(len(self.plan.points))]
+        if self.engine:
+            out["engine"] = dict(self.engine)
         return out
 
 

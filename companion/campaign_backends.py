@@ -9,7 +9,10 @@ give identical per-run results for the same seeds (tested).
 
 A grid point without measurement noise (``position_sigma`` and ``velocity_sigma`` 0)
 flies the same engagement for every seed: it is flown once and counted ``runs``
-times (``CampaignResult.flown`` says how many engagements were simulated).
+times (``CampaignResult.flown`` says how many engagements were simulated). A noisy,
+obstacle-free point is flown by the lockstep engine (:mod:`companion.campaign_batch`:
+a whole chunk of seeds per numpy call), every other point one run at a time with the
+offline simulator; ``CampaignResult.engine`` counts both.
 
 ``local``: one worker runs in this process; more use a process pool (fork on Linux).
 ``ray``: ``ray.init(address=...)`` connects to a running cluster (``"auto"``: the one
@@ -40,6 +43,7 @@ from companion.mission_model import Mission
 
 BACKENDS = ("local", "ray")
 CHUNK_MAX = 16
+LOCKSTEP_CHUNK_MAX = 256
 Progress = Callable[[int], None]  # called with the number of runs just finished
 RunOutcomes = tuple[VehicleOutcome, ...]
 
@@ -73,20 +77,32 @@ def _built(point: PointSpec) -> tuple[Mission, object]:
     return mission, occupancy
 
 
-def run_chunk(point: PointSpec, seeds: range) -> list[RunOutcomes]:
-    """Fly ``seeds`` (in order) at one grid point; bad input as CampaignInputError."""
+def run_chunk(point: PointSpec, seeds: range, lockstep: bool = True,
+              ) -> tuple[list[RunOutcomes], dict[str, int]]:
+    """Fly ``seeds`` (in order) at one grid point: with the lockstep engine where the
+    point allows it (``lockstep`` and ``point.lockstep_reason`` None), each diverted run
+    and every other point one by one. Returns the outcomes in seed order and the count
+    of runs per engine (``CampaignResult.engine``); bad input as CampaignInputError."""
     from companion.offline import MissionInputError
 
     mission, occupancy = _built(point)
-    out = []
-    for seed in seeds:
-        try:
-            out.append(fly(mission, seed, occupancy))
-        except MissionInputError as exc:
-            note = ", ".join(f"--sweep {k}={v}" for k, v in point.overrides)
-            raise CampaignInputError(
-                [f"{point.file}: {exc}" + (f" (with {note})" if note else "")]) from None
-    return out
+    try:
+        if lockstep and point.lockstep_reason is None:
+            from companion.campaign_batch import fly_batch
+
+            batch = fly_batch(mission, seeds)
+            diverted = [n for n, o in enumerate(batch) if o is None]
+            for n in diverted:
+                batch[n] = fly(mission, seeds[n], occupancy)
+            out: list[RunOutcomes] = batch  # type: ignore[assignment]
+            return out, {"lockstep": len(seeds) - len(diverted), "single": len(diverted),
+                         "diverted": len(diverted)}
+        return ([fly(mission, seed, occupancy) for seed in seeds],
+                {"lockstep": 0, "single": len(seeds), "diverted": 0})
+    except MissionInputError as exc:
+        note = ", ".join(f"--sweep {k}={v}" for k, v in point.overrides)
+        raise CampaignInputError(
+            [f"{point.file}: {exc}" + (f" (with {note})" if note else "")]) from None
 
 
 @dataclass(frozen=True)
@@ -97,20 +113,24 @@ class Chunk:
     counts: int  # runs this chunk stands for (runs for a noise-free point flown once)
 
 
-def chunks(plan: CampaignPlan, chunk: int | None, workers: int) -> list[Chunk]:
-    """Consecutive seeds per grid point, about four chunks per worker (at most
-    ``CHUNK_MAX`` runs each, so the progress bar moves) unless ``chunk`` says otherwise.
+def chunks(plan: CampaignPlan, chunk: int | None, workers: int,
+           lockstep: bool = True) -> list[Chunk]:
+    """Consecutive seeds per grid point, unless ``chunk`` says otherwise: about four
+    chunks per worker (at most ``CHUNK_MAX`` runs each, so the progress bar moves);
+    for a point the lockstep engine flies, an even share of its runs per worker, at
+    most ``LOCKSTEP_CHUNK_MAX`` (the engine's cost per run falls with the chunk).
     A task costs about a millisecond to hand over; a run, hundreds of them."""
     noisy = sum(not p.noise_free for p in plan.points)
-    if chunk is None:
-        chunk = max(1, min(CHUNK_MAX, math.ceil(noisy * plan.runs / max(4 * workers, 1))))
+    step = chunk or max(1, min(CHUNK_MAX, math.ceil(noisy * plan.runs / max(4 * workers, 1))))
+    locked = chunk or max(1, min(LOCKSTEP_CHUNK_MAX, math.ceil(plan.runs / max(workers, 1))))
     out = []
     for p, point in enumerate(plan.points):
         if point.noise_free:
             out.append(Chunk(p, 0, 1, plan.runs))
             continue
-        for start in range(0, plan.runs, chunk):
-            stop = min(start + chunk, plan.runs)
+        size = locked if lockstep and point.lockstep_reason is None else step
+        for start in range(0, plan.runs, size):
+            stop = min(start + size, plan.runs)
             out.append(Chunk(p, start, stop, stop - start))
     return out
 
@@ -126,9 +146,13 @@ class _Collector:
         self.plan = plan
         self.runs: list[list[RunOutcomes | None]] = [[None] * plan.runs for _ in plan.points]
         self.flown = 0
+        self.engine = {"lockstep": 0, "single": 0, "diverted": 0}
 
-    def add(self, c: Chunk, outcomes: list[RunOutcomes]) -> None:
+    def add(self, c: Chunk, flown: tuple[list[RunOutcomes], dict[str, int]]) -> None:
+        outcomes, engine = flown
         self.flown += len(outcomes)
+        for key, n in engine.items():
+            self.engine[key] += n
         if c.counts != c.stop - c.start:  # noise-free: one engagement stands for all
             self.runs[c.point] = [outcomes[0]] * self.plan.runs
         else:
@@ -136,7 +160,8 @@ class _Collector:
 
     def result(self, backend: str, wall_s: float) -> CampaignResult:
         assert all(r is not None for point in self.runs for r in point)
-        return CampaignResult(self.plan, backend, wall_s, self.runs, self.flown)  # type: ignore[arg-type]
+        return CampaignResult(self.plan, backend, wall_s, self.runs, self.flown,  # type: ignore[arg-type]
+                              dict(self.engine))
 
 
 def _no_progress(_: int) -> None:
@@ -144,19 +169,20 @@ def _no_progress(_: int) -> None:
 
 
 def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None = None,
-              progress: Progress | None = None) -> CampaignResult:
-    """Fly the plan on this machine: in this process (``workers=1``) or a process pool."""
+              progress: Progress | None = None, lockstep: bool = True) -> CampaignResult:
+    """Fly the plan on this machine: in this process (``workers=1``) or a process pool;
+    ``lockstep`` False flies every run with the one-engagement simulator."""
     progress = progress or _no_progress
     workers = default_workers() if workers is None else workers
-    todo = chunks(plan, chunk, workers)
+    todo = chunks(plan, chunk, workers, lockstep)
     workers = max(1, min(workers, len(todo)))
     collect = _Collector(plan)
     t0 = time.perf_counter()
     if workers == 1:
-        if chunk is None:  # in this process a chunk costs nothing: report every run
-            todo = chunks(plan, 1, 1)
+        if chunk is None and not lockstep:  # in this process: report every run
+            todo = chunks(plan, 1, 1, lockstep)
         for c in todo:
-            collect.add(c, run_chunk(plan.points[c.point], _seeds(plan, c)))
+            collect.add(c, run_chunk(plan.points[c.point], _seeds(plan, c), lockstep))
             progress(c.counts)
         return collect.result("local", time.perf_counter() - t0)
     import multiprocessing as mp
@@ -164,7 +190,7 @@ def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None 
     ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     try:
-        pending = {pool.submit(run_chunk, plan.points[c.point], _seeds(plan, c)): c
+        pending = {pool.submit(run_chunk, plan.points[c.point], _seeds(plan, c), lockstep): c
                    for c in todo}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -177,10 +203,12 @@ def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None 
     return collect.result("local", time.perf_counter() - t0)
 
 
-def _ray_results(plan: CampaignPlan, todo: list[Chunk], ray) -> Iterator[tuple[Chunk, list]]:
+def _ray_results(plan: CampaignPlan, todo: list[Chunk], ray, lockstep: bool,
+                 ) -> Iterator[tuple[Chunk, tuple]]:
     remote = ray.remote(num_cpus=1, max_retries=1)(run_chunk)
     point_refs = [ray.put(p) for p in plan.points]
-    pending = {remote.remote(point_refs[c.point], _seeds(plan, c)): c for c in todo}
+    pending = {remote.remote(point_refs[c.point], _seeds(plan, c), lockstep): c
+               for c in todo}
     try:
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
@@ -200,7 +228,8 @@ def _ray_results(plan: CampaignPlan, todo: list[Chunk], ray) -> Iterator[tuple[C
 
 
 def run_ray(plan: CampaignPlan, address: str | None = None, workers: int | None = None,
-            chunk: int | None = None, progress: Progress | None = None) -> CampaignResult:
+            chunk: int | None = None, progress: Progress | None = None,
+            lockstep: bool = True) -> CampaignResult:
     """Fly the plan on Ray: the running instance if this process has one, else
     ``ray.init(address)`` (None: a new local instance with ``workers`` CPUs)."""
     try:
@@ -221,10 +250,10 @@ def run_ray(plan: CampaignPlan, address: str | None = None, workers: int | None 
         started = True
     try:
         cpus = int(ray.cluster_resources().get("CPU", 1))
-        todo = chunks(plan, chunk, cpus)
+        todo = chunks(plan, chunk, cpus, lockstep)
         collect = _Collector(plan)
         t0 = time.perf_counter()
-        for c, outcomes in _ray_results(plan, todo, ray):
+        for c, outcomes in _ray_results(plan, todo, ray, lockstep):
             collect.add(c, outcomes)
             progress(c.counts)
         return collect.result("ray", time.perf_counter() - t0)
@@ -235,9 +264,9 @@ def run_ray(plan: CampaignPlan, address: str | None = None, workers: int | None 
 
 def run_campaign(plan: CampaignPlan, backend: str = "local", workers: int | None = None,
                  chunk: int | None = None, address: str | None = None,
-                 progress: Progress | None = None) -> CampaignResult:
+                 progress: Progress | None = None, lockstep: bool = True) -> CampaignResult:
     if backend == "local":
-        return run_local(plan, workers, chunk, progress)
+        return run_local(plan, workers, chunk, progress, lockstep)
     if backend == "ray":
-        return run_ray(plan, address, workers, chunk, progress)
+        return run_ray(plan, address, workers, chunk, progress, lockstep)
     raise CampaignInputError([f"--backend: must be one of {', '.join(BACKENDS)}"])

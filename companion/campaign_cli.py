@@ -2,7 +2,7 @@
 
     parnav campaign MISSION --runs N [--backend local|ray] [--workers K] [--json]
         [--sweep KEY=V1,V2,...]... [--seed S] [--plot PNG] [--address ADDR]
-        [--chunk C] [--per-run] [--no-progress]
+        [--chunk C] [--per-run] [--no-progress] [--no-lockstep]
 
 Bad input (the mission, a sweep key that is not a scalar key of the mission format, a
 value the format refuses) exits 2 with one line per problem naming the key. The
@@ -49,10 +49,15 @@ def add_campaign_parser(sub: argparse._SubParsersAction) -> None:
                    help="ray: the cluster to join (auto, or ray://HOST:10001); "
                         "default: start a local instance")
     c.add_argument("--chunk", type=positive_int, metavar="C",
-                   help="runs per task (default: about four tasks per worker, at most 16)")
+                   help="runs per task (default: about four tasks per worker, at most 16; "
+                        "lockstep points: an even share per worker, at most 256)")
     c.add_argument("--per-run", action="store_true",
                    help="with --json: add every run's vehicle outcomes (\"per_run\")")
     c.add_argument("--no-progress", action="store_true", help="no progress bar")
+    c.add_argument("--no-lockstep", action="store_true",
+                   help="fly every run with the one-engagement simulator, not the lockstep "
+                        "engine (which flies a chunk of seeds of an obstacle-free point at "
+                        "once and gives the same results)")
 
 
 def _fmt(x: float | None, spec: str = ".2f") -> str:
@@ -123,7 +128,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         bar = _Bar(plan.total_runs, plan.mission_name, not args.no_progress)
         try:
             result = run_campaign(plan, args.backend, args.workers, args.chunk,
-                                  args.address, bar)
+                                  args.address, bar, lockstep=not args.no_lockstep)
         finally:
             bar.close()
     except CampaignInputError as exc:

@@ -109,6 +109,20 @@ def target_trajectory(mission: Mission) -> TargetTrajectory:
     )
 
 
+def target_path(mission: Mission) -> tuple[int, TargetTrajectory, np.ndarray]:
+    """The engagement's step count ``K``, the target's trajectory and its positions at
+    steps 0..K ((K + 1, 3), ENU m); a target that cannot be flown as written is a
+    :class:`MissionInputError` naming its key."""
+    K = math.ceil(mission.max_time_s / mission.sample_time_s - 1e-9)
+    traj = target_trajectory(mission)
+    try:
+        p_G = traj.positions(K + 1)
+    except ValueError as exc:
+        key = "target.waypoints" if mission.target.waypoints_m else "target"
+        raise MissionInputError(key, str(exc)) from None
+    return K, traj, p_G
+
+
 def initial_state(vehicle: VehicleSpec, p_G0: np.ndarray) -> VehicleState:
     """Initial flown state; heading and flight-path angle default to toward the target."""
     xi, th = los_angles(np.asarray(p_G0) - vehicle.position_m)
@@ -125,13 +139,7 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
     check_supported(mission)
     Ts = mission.sample_time_s
     R = mission.capture_radius_m
-    K = math.ceil(mission.max_time_s / Ts - 1e-9)
-    traj = target_trajectory(mission)
-    try:
-        p_G = traj.positions(K + 1)
-    except ValueError as exc:
-        key = "target.waypoints" if mission.target.waypoints_m else "target"
-        raise MissionInputError(key, str(exc)) from None
+    K, traj, p_G = target_path(mission)
 
     runs: list[VehicleRun] = []
     states: list[VehicleState] = []

@@ -116,6 +116,14 @@ class MeasurementModel:
         if arr is None:
             if len(self._cache) >= 8:
                 self._cache.clear()
-            arr = np.random.default_rng([self.seed, *key]).standard_normal((BLOCK, 6))
+            arr = noise_block(self.seed, *key)
             self._cache[key] = arr
         return arr[i]
+
+
+def noise_block(seed: int, stream: int, block: int) -> np.ndarray:
+    """Standard-normal draws of samples ``block * BLOCK`` .. ``+ BLOCK - 1`` of ``seed``'s
+    ``stream``, shape (BLOCK, 6): what :meth:`MeasurementModel.noise` reads (a campaign
+    flying many seeds in lockstep draws the same numbers through it)."""
+    return np.random.default_rng([int(seed), int(stream), int(block)]).standard_normal(
+        (BLOCK, 6))

@@ -1,0 +1,206 @@
+"""The lockstep engine of campaigns: many seeds of one obstacle-free mission at once.
+
+A campaign flies one mission again and again with the measurement noise re-drawn
+(:mod:`companion.campaign`). Every run of a grid point shares the target's path, the
+measurement times, the vehicles' laws, limits and dynamics; only the noise differs.
+This engine flies a chunk of seeds together: each quantity of the offline simulator's
+loop (:func:`companion.offline.simulate`) carries a leading seed axis and one numpy
+call advances every run. It calls the batch forms of the same stages:
+
+* the target measurement: :func:`sitl_harness.models.measurement.noise_block`, the
+  draws :class:`~sitl_harness.models.measurement.MeasurementModel` makes per seed;
+* the tracker: :class:`estimation.batch_tracker.BatchIMMTracker`, the twin of
+  :class:`~estimation.tracker.TargetTracker`'s IMM, tested against it run by run;
+* guidance: each law's ``command_batch`` (the same functions as ``command``);
+* eq (3): :func:`guidance.limits.apply_limits_batch`;
+* the vehicle model: :func:`sitl_harness.models.vehicle.advance_batch`;
+* capture within the step: :func:`guidance.intercept.step_approach_batch`.
+
+The result of a run is the one-engagement simulator's to round-off (tested seed by
+seed) and does not depend on which other seeds share its chunk.
+
+What it does not fly (:func:`batch_reason` says why, and the campaign uses the
+one-engagement simulator instead): obstacles or a map (the collision guard searches
+per engagement), synchronous arrival (the plan couples the vehicles), a literal
+Table 1 ``case``, and the perfect measurement (every seed is the same engagement; a
+campaign flies it once). A run whose tracker leaves the common path (a manoeuvre
+fused with a fading factor, a re-initialisation) is *diverted*: :func:`fly_batch`
+returns None for it and the caller re-flies it with :func:`companion.campaign.fly`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from companion.campaign import VehicleOutcome
+from companion.mission_model import Mission
+from companion.nav_step import nav_params
+from companion.offline import check_supported, initial_state, target_path
+from estimation.batch_tracker import BatchIMMTracker
+from guidance.intercept import step_approach_batch
+from guidance.law import Engagement
+from guidance.limits import FlightBatch, apply_limits_batch
+from guidance.oracle import oracle_time_piecewise
+from sitl_harness.models.measurement import BLOCK, MeasurementModel, noise_block
+from sitl_harness.models.vehicle import VehicleDynamics, advance_batch
+
+RunOutcomes = tuple[VehicleOutcome, ...]
+
+
+def batch_reason(mission: Mission) -> str | None:
+    """None when :func:`fly_batch` flies ``mission``, else why not (one phrase)."""
+    if mission.obstacles or mission.map is not None:
+        return "obstacles: the collision guard searches per engagement"
+    if mission.arrival != "independent":
+        return f"arrival: {mission.arrival} couples the vehicles"
+    if mission.target.measurement.is_perfect:
+        return "perfect measurement: every seed flies the same engagement"
+    for n, v in enumerate(mission.vehicles):
+        why = nav_params(v, mission.sample_time_s).law.batchable
+        if why is not None:
+            return f"vehicles[{n}].guidance: {why}"
+    return None
+
+
+class _Noise:
+    """Standard-normal draws per seed, (S, 6) for sample ``n``, a block at a time."""
+
+    def __init__(self, seeds: Sequence[int]) -> None:
+        self.seeds = [int(s) for s in seeds]
+        self._block = -1
+        self._draws = np.zeros((len(self.seeds), BLOCK, 6))
+
+    def __call__(self, n: int) -> np.ndarray:
+        block, i = divmod(n, BLOCK)
+        if block != self._block:
+            self._draws = np.stack([noise_block(s, 0, block) for s in self.seeds])
+            self._block = block
+        return self._draws[:, i, :]
+
+
+def _outside(p: np.ndarray, box: np.ndarray) -> np.ndarray:
+    return ~(np.all(p >= box[0], axis=-1) & np.all(p <= box[1], axis=-1))
+
+
+def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None]:
+    """Fly ``mission`` once per measurement seed, in lockstep; per seed the vehicles'
+    outcomes (as :func:`companion.campaign.fly`), None for a diverted run.
+    ``ValueError`` if :func:`batch_reason` names a reason."""
+    why = batch_reason(mission)
+    if why is not None:
+        raise ValueError(f"the lockstep engine cannot fly this mission: {why}")
+    check_supported(mission)
+    S = len(seeds)
+    Ts = mission.sample_time_s
+    R = mission.capture_radius_m
+    K, traj, p_G = target_path(mission)
+    meas = mission.target.measurement
+    sensor = MeasurementModel(meas, traj)
+    noise = _Noise(seeds)
+    sp, sv = sensor.position_sigma_m, sensor.velocity_sigma_m_s
+    R_p = np.full(3, sp * sp) if sp > 0.0 else None  # an exact sensor: the tracker's floor
+    tracker = BatchIMMTracker.from_measurement_spec(meas, S)
+    fence = None if mission.geofence is None else mission.geofence.bounds_m
+
+    V = len(mission.vehicles)
+    params, dyns, oracles = [], [], []
+    p = np.zeros((V, S, 3))
+    v = np.zeros((V, S, 3))
+    flights: list[FlightBatch] = []
+    intercepted = np.zeros((V, S), dtype=bool)
+    ended = np.zeros((V, S), dtype=bool)
+    time_s = np.full((V, S), np.nan)
+    miss = np.zeros((V, S))
+    for j, spec in enumerate(mission.vehicles):
+        params.append(nav_params(spec, Ts, fence_m=fence, los_covariance=False))
+        dyns.append(VehicleDynamics(spec.limits, spec.dynamics.time_constant_s,
+                                    spec.dynamics.max_accel_m_s2))
+        state = initial_state(spec, p_G[0])
+        p[j], v[j] = state.p_m, state.v_m_s
+        flights.append(FlightBatch.stack([state.flight] * S))
+        oracles.append(oracle_time_piecewise(p_G, Ts, spec.position_m, spec.limits.v_max_m_s,
+                                             R, mission.max_time_s))
+        d0 = float(np.linalg.norm(p_G[0] - spec.position_m))
+        miss[j] = d0
+        if d0 <= R:
+            intercepted[j], time_s[j] = True, 0.0
+
+    last_sample = -1
+    for k in range(K):
+        active = ~intercepted & ~ended & ~tracker.diverted[None, :]
+        run_active = active.any(axis=0)
+        if not run_active.any():
+            break
+        t = k * Ts
+        dt = min(Ts, mission.max_time_s - t)
+        n_now = sensor.index_at(t)
+        for n in range(last_sample + 1, n_now + 1):
+            t_n = sensor.time_of(n)
+            if n < 0 or sensor.in_dropout(t_n):
+                continue
+            k_n = max(math.floor(t_n / traj.Ts + 1e-9), 0)
+            w = noise(n)
+            tracker.update(t_n, traj.position(t_n) + sp * w[:, :3],
+                           traj.v_at(k_n) + sv * w[:, 3:], R_p, run_active)
+        last_sample = max(last_sample, n_now)
+        seen = run_active & tracker.initialised & ~tracker.diverted
+        seen_rows = np.flatnonzero(seen)
+        est = tracker.estimate(t, seen_rows) if seen_rows.size else None
+        where_est = np.full(S, -1)
+        where_est[seen_rows] = np.arange(seen_rows.size)
+        p_G_end = p_G[k] + dt * (p_G[k + 1] - p_G[k]) / Ts
+        for j in range(V):
+            rows = np.flatnonzero(active[j] & ~tracker.diverted)
+            if rows.size == 0:
+                continue
+            prm = params[j]
+            fl = flights[j].take(rows)
+            v_sp = fl.velocity  # nothing seen yet: fly on as before
+            e_idx = where_est[rows]
+            has = e_idx >= 0
+            fenced = np.zeros(rows.size, dtype=bool)
+            if est is not None and has.any():
+                sel = e_idx[has]
+                fl_e = fl.take(np.flatnonzero(has))
+                eng = Engagement(p_V=p[j, rows[has]], v_V=fl_e.velocity, p_G=est[0][sel],
+                                 v_G=est[1][sel], a_G=est[2][sel], speed_m_s=prm.speed_m_s,
+                                 Ts=Ts, k=k, t_s=t)
+                v_cmd, _ = prm.law.command_batch(eng)
+                new_fl, _ = apply_limits_batch(fl_e, v_cmd, prm.limits, Ts)
+                v_new = new_fl.velocity
+                if prm.fence_m is not None:  # would leave the geofence: brake, then end
+                    p_now = p[j, rows[has]]
+                    leave = ~_outside(p_now, prm.fence_m) & _outside(p_now + Ts * v_new,
+                                                                     prm.fence_m)
+                    if leave.any():
+                        braked, _ = apply_limits_batch(fl_e, np.zeros_like(v_cmd),
+                                                       prm.limits, Ts)
+                        v_new = np.where(leave[:, None], braked.velocity, v_new)
+                        fenced[has] = leave
+                v_sp = v_sp.copy()
+                v_sp[has] = v_new
+            p0 = p[j, rows]
+            p1, v1, fl1 = advance_batch(p0, v[j, rows], fl, v_sp, dt, dyns[j])
+            closest, capture = step_approach_batch(p_G[k] - p0, p_G_end - p1, dt, R)
+            miss[j, rows] = np.minimum(miss[j, rows], closest)
+            hit = ~np.isnan(capture)
+            intercepted[j, rows[hit]] = True
+            time_s[j, rows[hit]] = t + capture[hit]
+            ended[j, rows[fenced]] = True
+            p[j, rows], v[j, rows] = p1, v1
+            flights[j] = flights[j].put(rows, fl1)
+
+    out: list[RunOutcomes | None] = []
+    for s in range(S):
+        if tracker.diverted[s]:
+            out.append(None)
+            continue
+        out.append(tuple(
+            VehicleOutcome(spec.name, bool(intercepted[j, s]),
+                           None if np.isnan(time_s[j, s]) else float(time_s[j, s]),
+                           float(miss[j, s]), oracles[j], 0)
+            for j, spec in enumerate(mission.vehicles)))
+    return out

@@ -1,0 +1,202 @@
+"""The lockstep campaign engine (``companion.campaign_batch``) against the offline
+simulator flown one seed at a time: the same outcomes run by run, whatever other seeds
+share the chunk, and the runs it cannot finish re-flown by the campaign."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from companion.campaign import fly, plan_campaign
+from companion.campaign_backends import run_local
+from companion.campaign_batch import batch_reason, fly_batch
+from companion.cli import main
+from companion.mission import parse_mission_text, parse_raw_text
+
+# 12 s at 20 Hz on the IMM tracker; noise changes the outcome (some runs miss)
+WEAVE = """\
+name: lockstep_weave
+sample_time: 0.05
+max_time: 12
+vehicles:
+  - name: chaser
+    position: [0, 0, 30]
+    speed: 14
+    limits: {v_min: 0.5, v_max: 14, M1: 1.0, M2: 1.2}
+target:
+  position: [60, 45, 40]
+  speed: 9
+  flight_path_angle: "0.1*sin(0.3*t)"
+  heading: "-0.6 + 0.8*sin(0.4*t)"
+  measurement:
+    rate_hz: 20
+    position_sigma: 3.0
+    velocity_sigma: 1.0
+"""
+
+# every batch branch: four laws (shaping, prediction), lagged and acceleration-bounded
+# vehicles, a geofence, a slower sensor with a dropout (estimates ahead of the filter),
+# a vehicle at standstill limits and one that starts inside the capture radius
+FLEET = """\
+name: lockstep_fleet
+sample_time: 0.05
+max_time: 16
+capture_radius: 1.5
+geofence:
+  bounds: [[-200, -200, 0], [120, 200, 150]]
+  action: hold
+vehicles:
+  - name: shaped
+    position: [0, 0, 30]
+    speed: 13
+    limits: {v_min: 0.5, v_max: 13, M1: 0.8, M2: 1.0}
+    dynamics: {time_constant: 0.4}
+    guidance: {law: parallel, los_pitch: "0.2", los_yaw: "0.5 + 0.02*t"}
+  - name: predictor
+    position: [-30, 10, 25]
+    speed: 15
+    limits: {v_min: 0.5, v_max: 15, M1: 1.2, M2: 1.2}
+    dynamics: {max_accel: 6.0}
+    guidance: {law: parallel, predictive: true}
+  - name: ppn
+    position: [10, -40, 30]
+    speed: 14
+    limits: {v_min: 0.5, v_max: 14, M1: 1.0, M2: 1.0}
+    guidance: {law: ppn, N: 3}
+  - name: apn
+    position: [-10, 40, 35]
+    speed: 14
+    limits: {v_min: 0.5, v_max: 14}
+    dynamics: {time_constant: 0.3, max_accel: 8.0}
+    guidance: {law: apn, N: 4}
+  - name: pursuer
+    position: [45, 30, 34]
+    speed: 8
+    guidance: {law: pure_pursuit}
+target:
+  position: [45, 30, 35]
+  speed: 8
+  flight_path_angle: "0.1*sin(0.3*t)"
+  heading: "-0.6 + 0.8*sin(0.4*t)"
+  measurement:
+    rate_hz: 8
+    position_sigma: 2.0
+    velocity_sigma: 0.8
+    dropouts: [[4.0, 5.5]]
+"""
+
+
+def _mission(text: str):
+    return parse_mission_text(text, "lockstep.yaml")
+
+
+def _same(batch, single, where: str) -> None:
+    assert len(batch) == len(single), where
+    for b, s in zip(batch, single, strict=True):
+        assert b.name == s.name, where
+        assert b.intercepted == s.intercepted, (where, b, s)
+        if s.time_s is None:
+            assert b.time_s is None, where
+        else:
+            assert b.time_s == pytest.approx(s.time_s, abs=1e-6), where
+        assert b.miss_distance_m == pytest.approx(s.miss_distance_m, rel=1e-6, abs=1e-6), where
+        assert b.oracle_time_s == s.oracle_time_s, where
+        assert b.collisions == s.collisions == 0, where
+
+
+@pytest.mark.parametrize("text", [WEAVE, FLEET], ids=["weave", "fleet"])
+def test_lockstep_equals_single_runs(text: str) -> None:
+    mission = _mission(text)
+    assert batch_reason(mission) is None
+    seeds = list(range(100, 112))
+    batch = fly_batch(mission, seeds)
+    finished = 0
+    for seed, outcome in zip(seeds, batch, strict=True):
+        if outcome is None:  # diverted: the campaign re-flies it one by one
+            continue
+        finished += 1
+        _same(outcome, fly(mission, seed), f"seed {seed}")
+    assert finished >= len(seeds) // 2
+    hits = [o.intercepted for run in batch if run is not None for o in run]
+    assert any(hits)
+    if text is WEAVE:  # noise changes the outcome: not one engagement twelve times
+        times = {round(run[0].time_s, 3) for run in batch if run and run[0].time_s}
+        assert len(times) > 3
+
+
+def test_fleet_branches_were_exercised() -> None:
+    mission = _mission(FLEET)
+    runs = [r for r in fly_batch(mission, range(6)) if r is not None]
+    by_name = {o.name: o for o in runs[0]}
+    assert by_name["pursuer"].intercepted and by_name["pursuer"].time_s == 0.0
+    assert any(o.intercepted for r in runs for o in r if o.name != "pursuer")
+
+
+def test_a_run_does_not_depend_on_its_chunk() -> None:
+    mission = _mission(WEAVE)
+    whole = fly_batch(mission, range(20, 30))
+    part = fly_batch(mission, range(23, 26))
+    assert part == whole[3:6]
+    assert fly_batch(mission, [27]) == [whole[7]]
+
+
+def test_what_it_does_not_fly() -> None:
+    assert "perfect" in batch_reason(_mission(WEAVE.split("  measurement:")[0]))
+    assert "Table 1" in batch_reason(_mission(WEAVE.replace(
+        "    limits:", "    guidance: {law: parallel, case: 2}\n    limits:")))
+    walled = WEAVE + "obstacles:\n  - box: {center: [25, 25, 10], size: [10, 10, 20]}\n"
+    assert "obstacles" in batch_reason(_mission(walled))
+    sync = WEAVE.replace("max_time: 12\n", "max_time: 12\narrival: synchronous\n")
+    assert "synchronous" in batch_reason(_mission(sync))
+    with pytest.raises(ValueError, match="lockstep engine"):
+        fly_batch(_mission(walled), [1])
+
+
+def test_campaign_lockstep_equals_one_by_one() -> None:
+    """The campaign's figures and every run agree between the engines; the counts of
+    runs per engine add up (diverted runs are flown one by one)."""
+    raw, lines = parse_raw_text(WEAVE, "lockstep.yaml")
+    plan = plan_campaign(raw, lines, "lockstep.yaml", None, 24, 7)
+    assert plan.points[0].lockstep_reason is None
+    fast = run_local(plan, workers=1)
+    slow = run_local(plan, workers=1, lockstep=False)
+    assert fast.engine["lockstep"] + fast.engine["single"] == 24
+    assert fast.engine["single"] == fast.engine["diverted"]
+    assert slow.engine == {"lockstep": 0, "single": 24, "diverted": 0}
+    for a, b in zip(fast.runs[0], slow.runs[0], strict=True):
+        _same(a, b, "campaign")
+    fs, ss = fast.summary(), slow.summary()
+    assert fs["intercept_rate"] == ss["intercept_rate"]
+    for key in ("time_s", "miss_distance_m"):
+        for q, value in ss[key].items():
+            assert fs[key][q] == pytest.approx(value, abs=1e-5), (key, q)
+    assert fs["engine"] == fast.engine
+
+
+def test_pool_and_chunks_give_the_same_runs() -> None:
+    raw, lines = parse_raw_text(WEAVE, "lockstep.yaml")
+    plan = plan_campaign(raw, lines, "lockstep.yaml", None, 10, 3)
+    one = run_local(plan, workers=1)
+    pool = run_local(plan, workers=2, chunk=3)
+    assert one.runs == pool.runs
+    assert pool.engine["lockstep"] + pool.engine["single"] == 10
+
+
+def test_cli_no_lockstep(tmp_path, capsys) -> None:
+    path = tmp_path / "weave.yaml"
+    path.write_text(WEAVE)
+    out = {}
+    for flag in ([], ["--no-lockstep"]):
+        code = main(["campaign", str(path), "--runs", "6", "--workers", "1", "--json",
+                     "--no-progress", *flag])
+        assert code == 0
+        out[bool(flag)] = json.loads(capsys.readouterr().out)
+    assert out[True]["engine"] == {"lockstep": 0, "single": 6, "diverted": 0}
+    assert out[False]["engine"]["lockstep"] + out[False]["engine"]["single"] == 6
+    assert out[False]["intercept_rate"] == out[True]["intercept_rate"]
+    p50 = out[True]["miss_distance_m"]["p50"]
+    assert math.isclose(out[False]["miss_distance_m"]["p50"], p50, abs_tol=1e-5)
+    assert np.isfinite(p50)
