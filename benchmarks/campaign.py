@@ -8,14 +8,17 @@ vehicle can close within ``max_time: 60`` (the throughput does not depend on whe
 it ends in a hit). Two measurement models:
 
 * ``noisy``: 20 Hz measurements with 2 m / 1 m/s noise, so guidance flies on the IMM
-  tracker; run i draws seed i (what a campaign is for).
+  tracker; run i draws seed i (what a campaign is for). Flown by the lockstep engine
+  (``companion.campaign_batch``, the campaign's default for such a point) and, as the
+  same-run baseline, one by one (``--no-lockstep``) on the first seeds, whose outcomes
+  are compared run by run.
 * ``perfect``: the mission's default exact measurement (pass-through estimator). The
   backend flies a noise-free grid point once whatever the number of seeds, so these
   are distinct engagements: a sweep over the target's speed, one run per point.
 
 Each is measured in this process (``--workers 1``: one core, the per-core figure) and
 with the process pool over every core (wall-clock engagements per minute divided by
-the workers). A cProfile of one noisy engagement splits where the time goes.
+the workers). A cProfile of one lockstep chunk splits where the time goes.
 
 Writes ``benchmarks/results/campaign.json`` and ``campaign.md``. About 3 minutes on
 two cores with the default counts.
@@ -90,19 +93,21 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def _measure(kind: str, n: int, workers: int) -> dict:
+def _measure(kind: str, n: int, workers: int, lockstep: bool = True) -> dict:
     plan = _plan(kind, n)
     load = os.getloadavg()[0]
     c0, t0 = _cpu_s(), time.perf_counter()
-    res = run_local(plan, workers=workers)
+    res = run_local(plan, workers=workers, lockstep=lockstep)
     wall = time.perf_counter() - t0
     cpu = _cpu_s() - c0
     flown = res.flown
     assert flown == n, (kind, flown, n)
     outcomes = [o for point in res.runs for run in point for o in run]
     per_min = 60.0 * flown / wall
+    engine = "lockstep" if res.engine["lockstep"] else "single"
     return {
-        "kind": kind, "workers": workers, "engagements": flown, "wall_s": round(wall, 3),
+        "kind": kind, "engine": engine, "workers": workers, "engagements": flown,
+        "wall_s": round(wall, 3),
         "engagements_per_min": round(per_min, 1),
         "engagements_per_min_per_core": round(per_min / workers, 1),
         "cpu_s": round(cpu, 3),
@@ -110,68 +115,99 @@ def _measure(kind: str, n: int, workers: int) -> dict:
         "us_per_step": round(1e6 * wall * workers / (flown * STEPS), 1),
         "load_average_before": round(load, 2),
         "intercepted": sum(o.intercepted for o in outcomes),
+        "diverted": res.engine["diverted"],
         "goal_met": per_min / workers >= GOAL,
+        "_runs": res.runs,
     }
 
 
-def _profile() -> list[dict]:
-    """Where one noisy engagement spends its time (cumulative, top-level parts)."""
-    from companion.campaign import fly
+def _agreement(a: dict, b: dict) -> dict:
+    """Run by run, the lockstep engine against the one-engagement simulator on the
+    same seeds: equal outcomes and the largest time / miss differences."""
+    pairs = [(x, y) for pa, pb in zip(a["_runs"], b["_runs"], strict=True)
+             for ra, rb in zip(pa, pb, strict=True) for x, y in zip(ra, rb, strict=True)]
+    same = sum(x.intercepted == y.intercepted for x, y in pairs)
+    dt = [abs(x.time_s - y.time_s) for x, y in pairs if x.time_s is not None
+          and y.time_s is not None]
+    dm = [abs(x.miss_distance_m - y.miss_distance_m) for x, y in pairs]
+    return {"runs": len(pairs), "same_outcome": same,
+            "intercepted": sum(y.intercepted for _, y in pairs),
+            "max_time_diff_s": max(dt, default=0.0),
+            "max_miss_diff_m": max(dm, default=0.0)}
+
+
+def _profile(n: int = 256) -> list[dict]:
+    """Where the lockstep engine spends its time on one chunk of ``n`` noisy seeds
+    (cProfile, cumulative, top-level parts)."""
+    from companion.campaign_batch import fly_batch
 
     plan = _plan("noisy", 1)
     mission = plan.points[0].mission()
-    fly(mission, 99)  # warm caches and imports
+    fly_batch(mission, range(1000, 1008))  # warm caches and imports
     prof = cProfile.Profile()
     prof.enable()
-    fly(mission, 0)
+    fly_batch(mission, range(n))
     prof.disable()
     stats = pstats.Stats(prof).stats  # (file, line, name) -> (cc, nc, tt, ct, callers)
-    total = max(ct for (_, _, name), (_, _, _, ct, _) in stats.items() if name == "simulate")
+    total = max(ct for (_, _, name), (_, _, _, ct, _) in stats.items() if name == "fly_batch")
     wanted = {
-        "tracker update (filterpy IMM)": ("tracker.py", "update"),
-        "navigation step (law, limits, LOS covariance)": ("nav_step.py", "nav_step"),
-        "  of which LOS covariance": ("los_covariance.py", "los_covariance_from_parts"),
-        "  of which rate limits": ("limits.py", "apply_limits"),
-        "vehicle model (advance)": ("vehicle.py", "advance"),
-        "capture check (step_approach)": ("intercept.py", "step_approach"),
-        "measurement model": ("measurement.py", "measure"),
+        "tracker update (batch IMM)": ("batch_tracker.py", "update"),
+        "tracker estimate": ("batch_tracker.py", "estimate"),
+        "guidance law (command_batch)": (("parallel.py", "baselines.py"), "command_batch"),
+        "rate limits (apply_limits_batch)": ("limits.py", "apply_limits_batch"),
+        "vehicle model (advance_batch)": ("vehicle.py", "advance_batch"),
+        "capture check (step_approach_batch)": ("intercept.py", "step_approach_batch"),
+        "measurement noise (noise_block)": ("measurement.py", "noise_block"),
         "oracle": ("oracle.py", "oracle_time_piecewise"),
     }
     out = []
-    for label, (file, func) in wanted.items():
+    for label, (files, func) in wanted.items():
+        files = (files,) if isinstance(files, str) else files
         ct = sum(v[3] for (f, _, name), v in stats.items()
-                 if f.endswith(file) and name == func)
+                 if f.endswith(files) and name == func)
         out.append({"part": label, "share": round(ct / total, 3)})
     return out
 
 
-def _markdown(results: list[dict], profile: list[dict], info: dict) -> str:
+def _markdown(results: list[dict], profile: list[dict], info: dict, speedup: float,
+              agree: dict) -> str:
     lines = [
         "# Campaign throughput (`benchmarks/campaign.py`)",
         "",
         f"Goal: **at least {GOAL:.0f} engagements per minute per core**, 60 s engagements "
         "at 20 Hz (1200 steps), obstacle-free, local backend.",
         "",
-        "| measurement | workers | engagements | wall (s) | eng/min | eng/min/core | "
-        "eng per CPU-min | us per step | load before | goal |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| measurement | engine | workers | engagements | wall (s) | eng/min | eng/min/core | "
+        "eng per CPU-min | us per step | diverted | load before | goal |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         lines.append(
-            f"| {r['kind']} | {r['workers']} | {r['engagements']} | {r['wall_s']} | "
-            f"{r['engagements_per_min']} | **{r['engagements_per_min_per_core']}** | "
-            f"{r['engagements_per_cpu_min']} | {r['us_per_step']} | "
-            f"{r['load_average_before']} | {'met' if r['goal_met'] else 'missed'} |")
+            f"| {r['kind']} | {r['engine']} | {r['workers']} | {r['engagements']} | "
+            f"{r['wall_s']} | {r['engagements_per_min']} | "
+            f"**{r['engagements_per_min_per_core']}** | {r['engagements_per_cpu_min']} | "
+            f"{r['us_per_step']} | {r['diverted']} | {r['load_average_before']} | "
+            f"{'met' if r['goal_met'] else 'missed'} |")
     lines += [
         "",
         "eng/min/core: wall clock (engagements per minute / workers); eng per CPU-min: "
         "per CPU-second actually used (this process and the pool's workers), which "
         "other load on the machine does not lower. `us per step`: wall x workers per "
-        "simulated step.",
+        "simulated engagement step. `diverted`: runs the lockstep engine handed back "
+        "(a manoeuvre fused with a fading factor, a re-initialisation), flown one by one "
+        "and included in the figures.",
         "",
-        f"The goal needs {1e6 * 60 / (GOAL * STEPS):.0f} us per simulated step on one core.",
+        f"The goal needs {1e6 * 60 / (GOAL * STEPS):.0f} us per simulated step on one core. "
+        f"Lockstep against one by one on the same mission and seeds: **{speedup}x** "
+        "engagements per CPU-minute. The perfect-measurement rows are one engagement "
+        "per grid point (a sweep), which the lockstep engine does not batch.",
         "",
-        "Where one noisy engagement spends its time (cProfile, share of `simulate`):",
+        f"Same seeds, both engines ({agree['runs']} runs): {agree['same_outcome']} equal "
+        f"outcomes, largest intercept-time difference {agree['max_time_diff_s']:.2e} s, "
+        f"largest miss-distance difference {agree['max_miss_diff_m']:.2e} m.",
+        "",
+        "Where the lockstep engine spends its time on a chunk of 256 seeds (cProfile, "
+        "share of `fly_batch`):",
         "",
         "| part | share |",
         "|---|---|",
@@ -185,25 +221,38 @@ def _markdown(results: list[dict], profile: list[dict], info: dict) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--noisy", type=int, default=24, help="noisy engagements per measurement")
+    ap.add_argument("--noisy", type=int, default=512,
+                    help="noisy engagements per worker, lockstep engine")
+    ap.add_argument("--baseline", type=int, default=24,
+                    help="noisy engagements flown one by one (the same seeds' baseline)")
     ap.add_argument("--perfect", type=int, default=80,
                     help="perfect-measurement engagements per measurement")
     ap.add_argument("--workers", type=int, default=default_workers(),
                     help="workers of the pool measurement (default: every core)")
     args = ap.parse_args()
     results = []
-    for kind, n in (("noisy", args.noisy), ("perfect", args.perfect)):
-        for workers in sorted({1, args.workers}):
-            r = _measure(kind, n * workers, workers)
-            print(json.dumps(r), flush=True)
-            results.append(r)
+    single = _measure("noisy", args.baseline, 1, lockstep=False)  # the same-run baseline
+    for workers in sorted({1, args.workers}):
+        r = _measure("noisy", args.noisy * workers, workers)
+        results.append(r)
+        if workers == 1:
+            first = _agreement({"_runs": [p[:args.baseline] for p in r["_runs"]]}, single)
+    results.append(single)
+    for workers in sorted({1, args.workers}):
+        results.append(_measure("perfect", args.perfect * workers, workers))
+    for r in results:
+        r.pop("_runs")
+        print(json.dumps(r), flush=True)
+    lock1 = results[0]
+    speedup = round(lock1["engagements_per_cpu_min"] / single["engagements_per_cpu_min"], 2)
     profile = _profile()
     info = machine_info("filterpy", "scipy", "ray", "tqdm")
     RESULTS.mkdir(exist_ok=True)
     payload = {"goal_engagements_per_min_per_core": GOAL, "steps_per_engagement": STEPS,
-               "results": results, "profile_noisy": profile, "machine": info}
+               "results": results, "lockstep_speedup_per_cpu": speedup,
+               "lockstep_vs_single": first, "profile_lockstep": profile, "machine": info}
     (RESULTS / "campaign.json").write_text(json.dumps(payload, indent=2) + "\n")
-    md = _markdown(results, profile, info)
+    md = _markdown(results, profile, info, speedup, first)
     (RESULTS / "campaign.md").write_text(md)
     print(md)
     return 0

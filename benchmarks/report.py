@@ -601,9 +601,53 @@ def generic(d: dict[str, Any], sec: Section) -> None:
                sec.goals)
 
 
+# ---------------------------------------------------------------- campaigns
+
+def campaign(d: dict[str, Any], sec: Section) -> None:
+    sec.title = "Campaign throughput"
+    rows = d.get("results") or []
+    goal = d.get("goal_engagements_per_min_per_core")
+    steps = d.get("steps_per_engagement")
+    sec.wall_s = sum(r["wall_s"] for r in rows if _num(r.get("wall_s"))) or None
+    sec.summary += [
+        f"Obstacle-free engagements of {count(steps)} steps (60 s at 20 Hz), local "
+        "backend. Noisy measurement: the lockstep engine (a chunk of seeds per numpy "
+        "call) against the one-engagement simulator on the same seeds in the same run; "
+        "perfect measurement: one engagement per grid point, one by one.", ""]
+    sec.summary += table(
+        ["measurement", "engine", "workers", "engagements", "eng/min/core",
+         "eng per CPU-min", "us per step", "diverted"],
+        ([cell(r.get("kind")), cell(r.get("engine", "single")), cell(r.get("workers")),
+          count(r.get("engagements")), f"**{f(r.get('engagements_per_min_per_core'), 1)}**",
+          f(r.get("engagements_per_cpu_min"), 1), f(r.get("us_per_step"), 1),
+          cell(r.get("diverted"))] for r in rows))
+    agree = d.get("lockstep_vs_single") or {}
+    if agree:
+        sec.summary += [
+            "", f"Lockstep against one by one: **{times(d.get('lockstep_speedup_per_cpu'))}** "
+            f"engagements per CPU-minute; on {count(agree.get('runs'))} runs of the same "
+            f"seeds {count(agree.get('same_outcome'))} equal outcomes "
+            f"({cell(agree.get('intercepted'))} intercepts); largest "
+            f"differences: intercept time {cell(agree.get('max_time_diff_s'))} s, miss "
+            f"distance {cell(agree.get('max_miss_diff_m'))} m."]
+    prof = d.get("profile_noisy") or d.get("profile_lockstep") or []
+    if prof:
+        sec.detail += table(["part of a lockstep chunk", "share"],
+                            ([cell(p.get("part")), pct(p.get("share"), 1)] for p in prof))
+    for kind in dict.fromkeys(r.get("kind") for r in rows):
+        best = max((r for r in rows if r.get("kind") == kind),
+                   key=lambda r: r.get("engagements_per_min_per_core") or 0.0)
+        rate = best.get("engagements_per_min_per_core")
+        sec.goals.append(Goal(
+            f">= {f(goal, 0)} engagements per minute per core ({kind} measurement)",
+            f"{f(rate, 1)} ({cell(best.get('engine', 'single'))}, "
+            f"{cell(best.get('workers'))} worker(s))",
+            rate >= goal if _num(rate) and _num(goal) else None))
+
+
 SUITES: dict[str, Callable[[dict[str, Any], Section], None]] = {
     "guidance": guidance, "estimation": estimation, "obstacles": obstacles,
-    "companion_loop": companion_loop, "faults": faults,
+    "companion_loop": companion_loop, "faults": faults, "campaign": campaign,
 }
 
 
