@@ -14,8 +14,9 @@ a path starting with a vehicle key (``guidance.N``, ``limits.v_max``, ``speed``)
 is shorthand for ``vehicles[*]...``: every vehicle. Only scalar values are set.
 
 The result of a run depends only on (mission text, overrides, seed): the backends
-(``companion.campaign_backends``) run :func:`fly` wherever they like and get the
-same numbers. This module has no I/O beyond building missions.
+(``companion.campaign_backends``) fly it wherever they like, with :func:`fly` or
+the lockstep engine (:mod:`companion.campaign_batch`, the same numbers to round-off,
+and bit for bit whatever the chunk). This module has no I/O beyond building missions.
 """
 
 from __future__ import annotations
@@ -269,7 +270,7 @@ class PointSpec:
     noise_free: bool  # no measurement noise: every seed flies the same engagement
     fingerprint: str  # of (raw, base_dir): workers cache the built mission under it
     # why the lockstep engine (companion.campaign_batch) cannot fly this point; None: it can
-    lockstep_reason: str | None = "not checked"
+    lockstep_reason: str | None
 
     def mission(self) -> Mission:
         return mission_from_raw(copy.deepcopy(self.raw), {}, self.file, self.base_dir)
@@ -389,6 +390,9 @@ class VehicleOutcome:
         return self.time_s / self.oracle_time_s
 
 
+RunOutcomes = tuple[VehicleOutcome, ...]  # one run: every vehicle's outcome
+
+
 def with_seed(mission: Mission, seed: int) -> Mission:
     """The mission with ``target.measurement.seed`` replaced (nothing else changes)."""
     tg = mission.target
@@ -445,8 +449,9 @@ class CampaignResult:
     wall_s: float
     runs: list[list[tuple[VehicleOutcome, ...]]] = field(default_factory=list)
     flown: int = 0  # engagements actually simulated (noise-free points fly once)
-    # engagements by engine: "lockstep" (finished by companion.campaign_batch), "single"
-    # (the one-engagement simulator), "diverted" (left the lockstep engine, flown single)
+    # engagements simulated by engine: "lockstep" (finished by companion.campaign_batch),
+    # "single" (the one-engagement simulator; a noise-free point counts once) and, of
+    # these, "diverted" (handed back by the lockstep engine)
     engine: dict[str, int] = field(default_factory=dict)
 
     def point_summary(self, p: int, per_run: bool = False) -> dict[str, Any]:

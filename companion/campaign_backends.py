@@ -2,10 +2,11 @@
 
 Both cut the plan into chunks of consecutive seeds of one grid point and hand each
 chunk to :func:`run_chunk`, which rebuilds the point's mission from its raw mapping
-(cached per worker process), flies every seed with :func:`companion.campaign.fly` and
-returns the outcomes in seed order. A run's result depends only on (mission,
-overrides, seed), never on which worker or in which order it ran, so both backends
-give identical per-run results for the same seeds (tested).
+(cached per worker process), flies the seeds with the lockstep engine or one by one
+with :func:`companion.campaign.fly` and returns the outcomes in seed order. A run's
+result depends only on (mission, overrides, seed), never on which worker, in which
+chunk or in which order it ran, so both backends give identical per-run results for
+the same seeds (tested).
 
 A grid point without measurement noise (``position_sigma`` and ``velocity_sigma`` 0)
 flies the same engagement for every seed: it is flown once and counted ``runs``
@@ -36,7 +37,7 @@ from companion.campaign import (
     CampaignPlan,
     CampaignResult,
     PointSpec,
-    VehicleOutcome,
+    RunOutcomes,
     fly,
 )
 from companion.mission_model import Mission
@@ -45,7 +46,6 @@ BACKENDS = ("local", "ray")
 CHUNK_MAX = 16
 LOCKSTEP_CHUNK_MAX = 256
 Progress = Callable[[int], None]  # called with the number of runs just finished
-RunOutcomes = tuple[VehicleOutcome, ...]
 
 _CACHE: dict[str, tuple[Mission, object]] = {}
 _CACHE_MAX = 16
@@ -114,21 +114,26 @@ class Chunk:
 
 
 def chunks(plan: CampaignPlan, chunk: int | None, workers: int,
-           lockstep: bool = True) -> list[Chunk]:
+           lockstep: bool = True, single_chunk: int | None = None) -> list[Chunk]:
     """Consecutive seeds per grid point, unless ``chunk`` says otherwise: about four
     chunks per worker (at most ``CHUNK_MAX`` runs each, so the progress bar moves);
     for a point the lockstep engine flies, an even share of its runs per worker, at
     most ``LOCKSTEP_CHUNK_MAX`` (the engine's cost per run falls with the chunk).
-    A task costs about a millisecond to hand over; a run, hundreds of them."""
-    noisy = sum(not p.noise_free for p in plan.points)
-    step = chunk or max(1, min(CHUNK_MAX, math.ceil(noisy * plan.runs / max(4 * workers, 1))))
-    locked = chunk or max(1, min(LOCKSTEP_CHUNK_MAX, math.ceil(plan.runs / max(workers, 1))))
+    A task costs about a millisecond to hand over; a run, hundreds of them.
+    ``single_chunk`` replaces the default for the points flown one by one."""
+    def locked(p: PointSpec) -> bool:
+        return lockstep and p.lockstep_reason is None
+
+    noisy = sum(not p.noise_free and not locked(p) for p in plan.points)
+    step = chunk or single_chunk or max(
+        1, min(CHUNK_MAX, math.ceil(noisy * plan.runs / max(4 * workers, 1))))
+    lock_size = chunk or max(1, min(LOCKSTEP_CHUNK_MAX, math.ceil(plan.runs / max(workers, 1))))
     out = []
     for p, point in enumerate(plan.points):
         if point.noise_free:
             out.append(Chunk(p, 0, 1, plan.runs))
             continue
-        size = locked if lockstep and point.lockstep_reason is None else step
+        size = lock_size if locked(point) else step
         for start in range(0, plan.runs, size):
             stop = min(start + size, plan.runs)
             out.append(Chunk(p, start, stop, stop - start))
@@ -179,8 +184,8 @@ def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None 
     collect = _Collector(plan)
     t0 = time.perf_counter()
     if workers == 1:
-        if chunk is None and not lockstep:  # in this process: report every run
-            todo = chunks(plan, 1, 1, lockstep)
+        if chunk is None:  # in this process a chunk costs nothing: report every run
+            todo = chunks(plan, None, 1, lockstep, single_chunk=1)
         for c in todo:
             collect.add(c, run_chunk(plan.points[c.point], _seeds(plan, c), lockstep))
             progress(c.counts)

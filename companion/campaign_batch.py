@@ -11,7 +11,8 @@ call advances every run. It calls the batch forms of the same stages:
   draws :class:`~sitl_harness.models.measurement.MeasurementModel` makes per seed;
 * the tracker: :class:`estimation.batch_tracker.BatchIMMTracker`, the twin of
   :class:`~estimation.tracker.TargetTracker`'s IMM, tested against it run by run;
-* guidance: each law's ``command_batch`` (the same functions as ``command``);
+* guidance: each law's ``command_batch`` (the same functions as ``command``; the
+  literal Table 1 branches through their twin ``table1_velocity_batch``);
 * eq (3): :func:`guidance.limits.apply_limits_batch`;
 * the vehicle model: :func:`sitl_harness.models.vehicle.advance_batch`;
 * capture within the step: :func:`guidance.intercept.step_approach_batch`.
@@ -21,24 +22,23 @@ seed) and does not depend on which other seeds share its chunk.
 
 What it does not fly (:func:`batch_reason` says why, and the campaign uses the
 one-engagement simulator instead): obstacles or a map (the collision guard searches
-per engagement), synchronous arrival (the plan couples the vehicles), a literal
-Table 1 ``case``, and the perfect measurement (every seed is the same engagement; a
-campaign flies it once). A run whose tracker leaves the common path (a manoeuvre
-fused with a fading factor, a re-initialisation) is *diverted*: :func:`fly_batch`
-returns None for it and the caller re-flies it with :func:`companion.campaign.fly`.
+per engagement), synchronous arrival (the plan couples the vehicles) and the perfect
+measurement (every seed is the same engagement; a campaign flies it once). A run
+whose tracker leaves the common path (a manoeuvre fused with a fading factor, a
+re-initialisation) is *diverted*: :func:`fly_batch` returns None for it and the
+caller re-flies it with :func:`companion.campaign.fly`.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 
-from companion.campaign import VehicleOutcome
+from companion.campaign import RunOutcomes, VehicleOutcome
 from companion.mission_model import Mission
-from companion.nav_step import nav_params
-from companion.offline import check_supported, initial_state, target_path
+from companion.nav_step import leaves_fence, nav_params
+from companion.offline import initial_state, target_path
 from estimation.batch_tracker import BatchIMMTracker
 from guidance.intercept import step_approach_batch
 from guidance.law import Engagement
@@ -46,8 +46,6 @@ from guidance.limits import FlightBatch, apply_limits_batch
 from guidance.oracle import oracle_time_piecewise
 from sitl_harness.models.measurement import BLOCK, MeasurementModel, noise_block
 from sitl_harness.models.vehicle import VehicleDynamics, advance_batch
-
-RunOutcomes = tuple[VehicleOutcome, ...]
 
 
 def batch_reason(mission: Mission) -> str | None:
@@ -58,10 +56,6 @@ def batch_reason(mission: Mission) -> str | None:
         return f"arrival: {mission.arrival} couples the vehicles"
     if mission.target.measurement.is_perfect:
         return "perfect measurement: every seed flies the same engagement"
-    for n, v in enumerate(mission.vehicles):
-        why = nav_params(v, mission.sample_time_s).law.batchable
-        if why is not None:
-            return f"vehicles[{n}].guidance: {why}"
     return None
 
 
@@ -81,10 +75,6 @@ class _Noise:
         return self._draws[:, i, :]
 
 
-def _outside(p: np.ndarray, box: np.ndarray) -> np.ndarray:
-    return ~(np.all(p >= box[0], axis=-1) & np.all(p <= box[1], axis=-1))
-
-
 def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None]:
     """Fly ``mission`` once per measurement seed, in lockstep; per seed the vehicles'
     outcomes (as :func:`companion.campaign.fly`), None for a diverted run.
@@ -92,7 +82,6 @@ def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None
     why = batch_reason(mission)
     if why is not None:
         raise ValueError(f"the lockstep engine cannot fly this mission: {why}")
-    check_supported(mission)
     S = len(seeds)
     Ts = mission.sample_time_s
     R = mission.capture_radius_m
@@ -101,7 +90,8 @@ def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None
     sensor = MeasurementModel(meas, traj)
     noise = _Noise(seeds)
     sp, sv = sensor.position_sigma_m, sensor.velocity_sigma_m_s
-    R_p = np.full(3, sp * sp) if sp > 0.0 else None  # an exact sensor: the tracker's floor
+    # as Navigator.measure: a zero variance (an exact sensor) takes the tracker's floor
+    R_p = np.full(3, sp * sp) if sp * sp > 0.0 else None
     tracker = BatchIMMTracker.from_measurement_spec(meas, S)
     fence = None if mission.geofence is None else mission.geofence.bounds_m
 
@@ -138,13 +128,13 @@ def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None
         dt = min(Ts, mission.max_time_s - t)
         n_now = sensor.index_at(t)
         for n in range(last_sample + 1, n_now + 1):
-            t_n = sensor.time_of(n)
-            if n < 0 or sensor.in_dropout(t_n):
+            truth = sensor.truth(n)  # as MeasurementModel.observe, every seed's draws
+            if truth is None:
                 continue
-            k_n = max(math.floor(t_n / traj.Ts + 1e-9), 0)
+            t_n, p_true, v_true = truth
             w = noise(n)
-            tracker.update(t_n, traj.position(t_n) + sp * w[:, :3],
-                           traj.v_at(k_n) + sv * w[:, 3:], R_p, run_active)
+            tracker.update(t_n, p_true + sp * w[:, :3], v_true + sv * w[:, 3:], R_p,
+                           run_active)
         last_sample = max(last_sample, n_now)
         seen = run_active & tracker.initialised & ~tracker.diverted
         seen_rows = np.flatnonzero(seen)
@@ -172,9 +162,7 @@ def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None
                 new_fl, _ = apply_limits_batch(fl_e, v_cmd, prm.limits, Ts)
                 v_new = new_fl.velocity
                 if prm.fence_m is not None:  # would leave the geofence: brake, then end
-                    p_now = p[j, rows[has]]
-                    leave = ~_outside(p_now, prm.fence_m) & _outside(p_now + Ts * v_new,
-                                                                     prm.fence_m)
+                    leave = leaves_fence(p[j, rows[has]], v_new, Ts, prm.fence_m)
                     if leave.any():
                         braked, _ = apply_limits_batch(fl_e, np.zeros_like(v_cmd),
                                                        prm.limits, Ts)
@@ -185,7 +173,7 @@ def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None
             p0 = p[j, rows]
             p1, v1, fl1 = advance_batch(p0, v[j, rows], fl, v_sp, dt, dyns[j])
             closest, capture = step_approach_batch(p_G[k] - p0, p_G_end - p1, dt, R)
-            miss[j, rows] = np.minimum(miss[j, rows], closest)
+            miss[j, rows] = np.fmin(miss[j, rows], closest)  # as min(): a NaN never wins
             hit = ~np.isnan(capture)
             intercepted[j, rows[hit]] = True
             time_s[j, rows[hit]] = t + capture[hit]

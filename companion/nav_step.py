@@ -159,8 +159,8 @@ def nav_step(
                                      new_flight, params.limits, params.Ts, target.p_m)
         new_flight, guard_action = decision.flight, decision.action
     fenced = False
-    if params.fence_m is not None and _inside(p_V, params.fence_m) and not _inside(
-            p_V + params.Ts * new_flight.velocity, params.fence_m):
+    if params.fence_m is not None and leaves_fence(p_V, new_flight.velocity, params.Ts,
+                                                   params.fence_m):
         # the setpoint would leave the geofence: brake; the caller takes the fence action
         new_flight, _ = apply_limits(flight, np.zeros(3), params.limits, params.Ts)
         fenced = True
@@ -192,5 +192,13 @@ def nav_step(
     )
 
 
-def _inside(p: np.ndarray, box: np.ndarray) -> bool:
-    return bool(np.all(p >= box[0]) and np.all(p <= box[1]))
+def leaves_fence(p_V: np.ndarray, v: np.ndarray, Ts: float, fence_m: np.ndarray,
+                 ) -> bool | np.ndarray:
+    """The geofence rule of the step: inside the box ``fence_m`` now and outside it after
+    flying ``v`` for ``Ts`` (a vehicle already outside is not braked by it). Over a
+    leading batch axis (the lockstep campaign engine) an array of bools."""
+    def inside(p: np.ndarray) -> np.ndarray:
+        return np.all(p >= fence_m[0], axis=-1) & np.all(p <= fence_m[1], axis=-1)
+
+    out = inside(p_V) & ~inside(p_V + Ts * v)
+    return bool(out) if out.ndim == 0 else out

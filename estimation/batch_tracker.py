@@ -8,7 +8,7 @@ different noise) are filtered by one set of array operations per measurement ins
 of ``n`` Python trackers. Why: campaign throughput. filterpy's ``IMMEstimator`` and
 ``KalmanFilter`` have no batch axis, and at a few hundred microseconds of Python per
 scalar update the tracker dominates a noisy engagement. It is tested against
-``TargetTracker`` run by run (tests/test_batch_tracker.py): estimates, covariances,
+``TargetTracker`` run by run (tests/estimation/test_batch_tracker.py): estimates, covariances,
 accept / gate decisions and counters agree to rounding (~1e-12 relative).
 
 What it computes, per run (as ``TargetTracker`` with filterpy 2.0.0; the notes in
@@ -24,7 +24,12 @@ What it computes, per run (as ``TargetTracker`` with filterpy 2.0.0; the notes i
   ``chi2.ppf(gate_prob, dim_z)``. A refused measurement leaves the filter predicted to
   its time (the scalar code does not restore its snapshot on a gated return) and keeps
   the run's ``_n_gated_run``, ``_coherent_run`` (``_coherent`` and the ``chained``
-  rule), ``_quiet_run`` and ``_last_z`` bookkeeping.
+  rule), ``_quiet_run``, ``_in_manoeuvre`` and ``_last_z`` bookkeeping.
+* A manoeuvre (``_manoeuvring``: a chain of ``manoeuvre_run`` coherent gated
+  measurements, or one already under way): the fading factor ``lambda`` of the scalar
+  tracker's own ``_fading_factor``; with ``1 < lambda <= FADE_MAX`` both modes' priors
+  are inflated by ``lambda`` and the measurement is fused (``counters["faded"]``), as
+  there.
 * The update of each mode with ``z`` (position, or position and velocity), the
   likelihood ``exp(log N(y; 0, S))`` floored at ``sys.float_info.min``,
   ``mu = cbar L / sum``. The posterior is written in the blocks of the measured (``z``)
@@ -44,17 +49,13 @@ A run is *diverted* (``diverted[b] = True``; never touched again, its estimates 
 at the first measurement this class cannot continue exactly, so that the caller
 re-flies the whole run with the scalar ``TargetTracker``:
 
-* a gated measurement the scalar tracker fuses with a fading factor (a manoeuvre:
-  ``_manoeuvring`` and ``1 < lambda <= FADE_MAX``; one that would need
-  ``lambda > FADE_MAX`` stays gated here too, as there);
 * a re-initialisation: ``max_consecutive_gated`` gated measurements in a row, or more
   than ``reinit_gap_s`` since the last accepted measurement;
 * a non-finite or negative NIS, a mode ``S`` that is not positive definite or a
   non-finite posterior (where the scalar tracker restores its snapshot, counts
   ``invalid`` or falls back to scipy's likelihood).
 
-Every fade diverts, so a run that is not diverted is never in a manoeuvre (the scalar
-``_in_manoeuvre`` is always False here). The ``counters`` of a diverted run stop before
+The ``counters`` of a diverted run stop before
 its divert measurement. Input validation is the caller's: measurements are taken as
 finite, of the right shapes, with positive variances; one older than a run's filter
 time is counted ``out_of_order`` and dropped, as there.
@@ -364,6 +365,7 @@ class BatchIMMTracker:
         self._n_gated_run = np.zeros(n, dtype=np.int64)
         self._coherent_run = np.zeros(n, dtype=np.int64)
         self._quiet_run = np.zeros(n, dtype=np.int64)
+        self._in_manoeuvre = np.zeros(n, dtype=bool)
         self._last_t = np.full(n, np.nan)  # _last_z = (t, p, tr R_p)
         self._last_p = np.zeros((3, n))
         self._last_trR = np.zeros(n)
@@ -470,6 +472,7 @@ class BatchIMMTracker:
         self._t_last_update[rows] = t
         self._n_gated_run[rows] = 0
         self._coherent_run[rows] = 0
+        self._in_manoeuvre[rows] = False
         self._last_t[rows] = t
         self._last_p[:, rows] = p[rows].T
         self._last_trR[rows] = rpk[0] + rpk[1] + rpk[2]
@@ -581,15 +584,25 @@ class BatchIMMTracker:
         divert = ~(np.minimum(nis, det[0]) >= 0.0)  # NaN, or S not positive definite
         gate = self._gates.get(dz)
         gated = divert.copy() if gate is None else (nis > gate) | divert
+        faded: np.ndarray | None = None
         trR = rpz[0] + rpz[1] + rpz[2]
         if gated.any():
             gated &= ~divert
             if gated.any():
-                self._refuse(ix, rows, gated, divert, t, pz, trR, z, r, xc, D, P, mu, S, yc,
-                             gate)
+                lam = self._refuse(ix, rows, gated, divert, t, pz, trR, z, r, xc, D, P, mu,
+                                   S, yc, gate)
+                faded = lam > 1.0
+                if faded.any():  # a manoeuvre: both modes' priors inflated by lambda
+                    P[..., faded] *= lam[faded]
+                    np.take(P, mi.S, axis=1, out=S[1:3], mode="clip")
+                    S[1:3, mi.diag] += r
+                    Si, det = (_inv3(S, True, self._buf, "3") if dz == 3
+                               else _inv6(S, self._buf))
             upd = ~(gated | divert)
         else:
             upd = None  # every run
+        if faded is None or not faded.any():
+            faded = None
         self._last_t[ix] = t  # _last_z = (t, p, tr R_p)
         self._last_p[:, ix] = pz
         self._last_trR[ix] = trR
@@ -628,10 +641,17 @@ class BatchIMMTracker:
             accepted[urows] = True
             self.diverted[rows[divert]] = True
         self._n_gated_run[urows] = 0
-        self._coherent_run[urows] = 0
-        self._quiet_run[urows] += 1
         self._t_last_update[urows] = t
         self.counters["updates"][urows] += 1
+        if faded is not None:  # fused with a fading factor: in a manoeuvre
+            frows = rows[faded & upd]
+            self._quiet_run[frows] = 0
+            self._in_manoeuvre[frows] = True
+            self.counters["faded"][frows] += 1
+            urows = rows[upd & ~faded]
+        self._coherent_run[urows] = 0
+        self._quiet_run[urows] += 1  # inside the gate: calm again after manoeuvre_run
+        self._in_manoeuvre[urows] &= self._quiet_run[urows] < (self._manoeuvre_run or 1)
 
     def _refuse(self, ix: slice | np.ndarray, rows: np.ndarray, gated: np.ndarray,
                 divert: np.ndarray, t: float, pz: np.ndarray, trR: np.ndarray,
@@ -639,8 +659,9 @@ class BatchIMMTracker:
                 mu: np.ndarray, S: np.ndarray, yc: np.ndarray, gate: float) -> None:
         """The gated path of ``TargetTracker.update`` for the runs ``gated`` (updated in
         place, with ``divert``): ``_coherent``, the ``chained`` / ``_coherent_run``
-        bookkeeping, a fade (diverts), ``_n_gated_run`` and a re-initialisation
-        (diverts) or a refusal (``counters["gated"]``)."""
+        bookkeeping, a fade, ``_n_gated_run`` and a re-initialisation (diverts) or a
+        refusal (``counters["gated"]``). Returns the fading factor per run (1.0 where
+        none applies); a run with ``lambda > 1`` is fused, not refused."""
         dz = len(z)
         # _coherent against _last_z (before the caller overwrites it)
         dt_z = np.maximum(t - self._last_t[ix], 0.0)
@@ -660,13 +681,19 @@ class BatchIMMTracker:
         chained = coherent & ((c_run > 0) | (n_gated == 0))
         c_run = np.where(gated, np.where(chained, c_run + 1, 0), c_run)
         self._coherent_run[ix] = c_run
-        if self._manoeuvre_run is not None:  # _manoeuvring: never _in_manoeuvre here
-            for b in np.flatnonzero(gated & chained & (c_run >= self._manoeuvre_run)):
+        lam = np.ones(len(rows))
+        if self._manoeuvre_run is not None:  # _manoeuvring(coherent)
+            in_m = self._in_manoeuvre[ix]
+            for b in np.flatnonzero(gated & chained
+                                    & (in_m | (c_run >= self._manoeuvre_run))):
                 R = np.diag(np.broadcast_to(r, (dz, len(rows)))[:, b])
                 A = S[0, :, b].reshape(dz, dz) - R  # H P H^T of the combined prior
                 fade = _fading_factor(A, R, yc[:, b], gate)
-                if not (fade == 1.0 or fade > FADE_MAX):  # the scalar tracker fades
-                    divert[b] = True
+                if fade > FADE_MAX:  # too far for a manoeuvre: refused, manoeuvre over
+                    self._in_manoeuvre[rows[b]] = False
+                elif fade > 1.0:
+                    lam[b] = fade
+        gated &= lam == 1.0
         refused = gated & ~divert
         n_gated = np.where(refused, n_gated + 1, n_gated)
         self._n_gated_run[ix] = n_gated
@@ -674,6 +701,7 @@ class BatchIMMTracker:
         refused &= ~divert
         gated &= ~divert
         self.counters["gated"][rows[refused]] += 1
+        return lam
 
     # ------------------------------------------------------------------ outputs
 

@@ -84,8 +84,6 @@ class PurePursuit:
         e, _, _, _ = _geometry_batch(eng)
         return eng.speed_m_s * e, np.ones(len(e), dtype=bool)
 
-    batchable = None
-
 
 @dataclass(frozen=True)
 class PPN:
@@ -109,8 +107,6 @@ class PPN:
         axis = Omega / np.where(turn, w, 1.0)[:, None]
         u = np.where(turn[:, None], rotate(u, axis, self.N * w * eng.Ts), u)
         return eng.speed_m_s * u, np.ones(len(e), dtype=bool)
-
-    batchable = None
 
 
 @dataclass(frozen=True)
@@ -139,5 +135,3 @@ class APN:
         a_perp = a - dot(a, u)[:, None] * u
         u = _turn_batch(u, a_perp, eng.speed_m_s, eng.Ts)
         return eng.speed_m_s * u, np.ones(len(e), dtype=bool)
-
-    batchable = None

@@ -55,7 +55,7 @@ def step_approach_batch(r0: np.ndarray, r1: np.ndarray, Ts: float,
 
     Returns ``(closest_m, capture_s)``, each ``(B,)``; ``capture_s`` is ``np.nan`` where
     :func:`step_approach` gives ``None``. Row ``b`` equals ``step_approach(r0[b], r1[b],
-    Ts, R)`` (``tests/test_batch_twins.py`` checks it run by run). It exists for campaign
+    Ts, R)`` (``tests/guidance/test_batch_twins.py`` checks it run by run). It exists for campaign
     throughput; the scalar form, with its per-call ``math.*``, is what the one-vehicle
     daemon needs each step.
     """

@@ -50,8 +50,3 @@ class GuidanceLaw(Protocol):
         """``command`` over a batch: ``(v_cmd (B, 3), feasible (B,))``, the same numbers
         row by row (tested)."""
         ...
-
-    @property
-    def batchable(self) -> str | None:
-        """None when ``command_batch`` evaluates this law's configuration, else why not."""
-        ...

@@ -27,7 +27,7 @@ mean. Outside the band eq (3) holds literally. Without rate bounds the command
 passes through unchanged, as in the paper's ideal vehicle.
 
 :func:`apply_limits_batch` is the numpy twin over a batch axis (:class:`FlightBatch`),
-for Monte Carlo campaigns that fly B runs in lockstep; ``tests/test_batch_twins.py``
+for Monte Carlo campaigns that fly B runs in lockstep; ``tests/guidance/test_batch_twins.py``
 checks it against :func:`apply_limits` run by run.
 """
 
@@ -259,7 +259,7 @@ def apply_limits_batch(prev: FlightBatch, v_cmd: np.ndarray, limits: RateLimits,
 
     ``v_cmd`` is ``(B, 3)``. Returns the next :class:`FlightBatch` and a ``(B,)`` bool
     array, True where any bound was active (``LimitFlags.any``). Row ``b`` equals
-    ``apply_limits(prev.at(b), v_cmd[b], limits, Ts)`` (``tests/test_batch_twins.py``
+    ``apply_limits(prev.at(b), v_cmd[b], limits, Ts)`` (``tests/guidance/test_batch_twins.py``
     checks every branch run by run): every branch of the scalar function (zero and
     vertical commands, standstill, the zenith band with its great-circle step, the
     behind band's turn memory) is a mask here. It exists for campaign throughput;

@@ -112,6 +112,39 @@ def table1_velocity(
     return M.T @ v_L, True
 
 
+def table1_velocity_batch(case: int, e: np.ndarray, v_G: np.ndarray, v_V_signed: float,
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`table1_velocity` over a leading batch axis (``e``, ``v_G`` of shape (B, 3),
+    one ``case`` and speed): ``(v_cmd (B, 3), feasible (B,))``, the same numbers row by
+    row to round-off (tested). A twin rather than one shape-generic function: the
+    one-engagement form is a per-step hot path written with Python floats. The
+    rotations are written as sums over the three components, not batched matmuls, so
+    a row's numbers do not depend on the batch it is in."""
+    if case not in (1, 2, 3, 4):
+        raise ValueError(f"Table 1 has cases 1-4, not {case!r}")
+    speed = abs(float(v_V_signed))
+    v_V = speed if case in (1, 2) else -speed
+    xi_L, vartheta_L = los_angles(e)
+    M = M_IL(xi_L, vartheta_L)  # (B, 3, 3)
+    v_G_L = np.sum(M * v_G[:, None, :], axis=-1)
+    eta_G, sigma_G = angles(v_G_L)
+    with np.errstate(all="ignore"):
+        arg1 = norm(v_G) / v_V * np.sin(eta_G)
+        jiao1 = np.arcsin(np.clip(arg1, -1.0, 1.0))
+        arg2 = norm(v_G) * np.cos(eta_G) * np.sin(sigma_G) / (v_V * np.cos(jiao1))
+        jiao2 = np.arcsin(np.clip(arg2, -1.0, 1.0))
+    ok = (np.abs(arg1) <= 1.0) & (speed != 0.0) & (np.abs(arg2) <= 1.0 + 1e-12)
+    eta_V, sigma_V = {
+        1: (jiao1, jiao2),
+        2: (np.pi - jiao1, np.pi + jiao2),
+        3: (jiao1, np.pi - jiao2),
+        4: (np.pi - jiao1, -jiao2),
+    }[case]
+    v_L = v_V * direction(eta_V, sigma_V)
+    v_I = np.sum(M * v_L[:, :, None], axis=-2)  # M^T v_L
+    return np.where(ok[:, None], v_I, speed * e), ok
+
+
 def los_shaping(
     e: np.ndarray,
     rho: float | np.ndarray,
@@ -236,10 +269,7 @@ class ParallelNavigation:
 
     def command_batch(self, eng: Engagement) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`command` for a batch of engagements (arrays with a leading batch axis,
-        one ``k`` and ``t_s``): ``(v_cmd (B, 3), feasible (B,))``. The vector form only;
-        a literal Table 1 ``case`` has no batch form (``batchable`` says so)."""
-        if self.case is not None:
-            raise ValueError("the batch form evaluates the vector form (case: auto) only")
+        one ``k`` and ``t_s``): ``(v_cmd (B, 3), feasible (B,))``."""
         r = np.asarray(eng.p_G, dtype=float) - np.asarray(eng.p_V, dtype=float)
         rho = norm(r)
         at_target = rho == 0.0
@@ -257,11 +287,9 @@ class ParallelNavigation:
                     if self.los_yaw else th_now)
             v_G = v_G + los_shaping(e, rho, v_G, speed, direction(xi_c, th_c), eng.Ts,
                                     self.k_L)
-        v_cmd, ok = parallel_velocity(e, v_G, speed)
+        if self.case is None:
+            v_cmd, ok = parallel_velocity(e, v_G, speed)
+        else:
+            v_cmd, ok = table1_velocity_batch(self.case, e, v_G, speed)
         return (np.where(at_target[:, None], 0.0, v_cmd),
                 np.where(at_target, True, ok))
-
-    @property
-    def batchable(self) -> str | None:
-        """None when :meth:`command_batch` evaluates this law, else why not."""
-        return None if self.case is None else f"case {self.case} (literal Table 1)"

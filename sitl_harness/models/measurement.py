@@ -87,11 +87,18 @@ class MeasurementModel:
     # ------------------------------------------------------------------ samples
     def measure(self, n: int) -> Measurement | None:
         """Sample ``n`` of the engagement, or ``None`` inside a dropout."""
+        truth = self.truth(n)
+        return None if truth is None else self.observe(n, *truth)
+
+    def truth(self, n: int) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """``(t_n, p_G(t_n), v_G)`` that sample ``n`` observes (``None`` inside a dropout):
+        the noise-free part of :meth:`measure`, which a campaign flying many seeds in
+        lockstep adds each seed's draws to."""
         t = self.time_of(n)
         if n < 0 or self.in_dropout(t):
             return None
         k = max(math.floor(t / self.trajectory.Ts + _EPS), 0)
-        return self.observe(n, t, self.trajectory.position(t), self.trajectory.v_at(k))
+        return t, self.trajectory.position(t), self.trajectory.v_at(k)
 
     def latest(self, t_s: float) -> Measurement | None:
         """The sample taken last at or before ``t_s`` (``None`` in a dropout)."""

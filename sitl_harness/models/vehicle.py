@@ -91,7 +91,7 @@ def advance_batch(p_m: np.ndarray, v_m_s: np.ndarray, flight: FlightBatch,
     ``p_m``, ``v_m_s`` and ``v_setpoint`` are ``(B, 3)``; returns the new positions,
     actual velocities and flown :class:`~guidance.limits.FlightBatch`. Row ``b`` equals
     ``advance(VehicleState(p_m[b], v_m_s[b], flight.at(b)), v_setpoint[b], dt, dyn)``
-    (``tests/test_batch_twins.py`` checks it run by run for the ideal vehicle, a time
+    (``tests/guidance/test_batch_twins.py`` checks it run by run for the ideal vehicle, a time
     constant and an acceleration bound). It exists for campaign throughput; the scalar
     :func:`advance` stays the per-step path of the one-vehicle harness.
     """

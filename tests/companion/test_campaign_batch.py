@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -107,7 +108,12 @@ def _same(batch, single, where: str) -> None:
         assert b.collisions == s.collisions == 0, where
 
 
-@pytest.mark.parametrize("text", [WEAVE, FLEET], ids=["weave", "fleet"])
+# the paper's literal Table 1 branch with the algebra's negative speed (cases 3 / 4)
+TABLE1 = WEAVE.replace("    speed: 14\n",
+                       "    speed: -14\n    guidance: {law: parallel, case: 4}\n")
+
+
+@pytest.mark.parametrize("text", [WEAVE, FLEET, TABLE1], ids=["weave", "fleet", "table1"])
 def test_lockstep_equals_single_runs(text: str) -> None:
     mission = _mission(text)
     assert batch_reason(mission) is None
@@ -145,8 +151,6 @@ def test_a_run_does_not_depend_on_its_chunk() -> None:
 
 def test_what_it_does_not_fly() -> None:
     assert "perfect" in batch_reason(_mission(WEAVE.split("  measurement:")[0]))
-    assert "Table 1" in batch_reason(_mission(WEAVE.replace(
-        "    limits:", "    guidance: {law: parallel, case: 2}\n    limits:")))
     walled = WEAVE + "obstacles:\n  - box: {center: [25, 25, 10], size: [10, 10, 20]}\n"
     assert "obstacles" in batch_reason(_mission(walled))
     sync = WEAVE.replace("max_time: 12\n", "max_time: 12\narrival: synchronous\n")
@@ -200,3 +204,29 @@ def test_cli_no_lockstep(tmp_path, capsys) -> None:
     p50 = out[True]["miss_distance_m"]["p50"]
     assert math.isclose(out[False]["miss_distance_m"]["p50"], p50, abs_tol=1e-5)
     assert np.isfinite(p50)
+
+
+def test_paper_example1_noisy_fades_and_matches() -> None:
+    """Example 1's target (flight-path angle quadratic in k) makes the tracker fuse
+    measurements with fading factors; the lockstep engine follows them (no run handed
+    back) and gives the one-engagement outcome, Table 1 case 1 and LOS shaping
+    included."""
+    from companion.mission import load_mission
+
+    root = Path(__file__).resolve().parents[2]
+    mission = load_mission(root / "config" / "missions" / "noisy" /
+                           "example1_case1_noisy.yaml")
+    seeds = [3, 4, 5]
+    batch = fly_batch(mission, seeds)
+    assert all(run is not None for run in batch)
+    for seed, run in zip(seeds, batch, strict=True):
+        _same(run, fly(mission, seed), f"example 1, seed {seed}")
+
+
+def test_an_underflowing_sigma_takes_the_trackers_floor() -> None:
+    """A position sigma whose square is 0 in floating point is an exact sensor to the
+    one-engagement navigator (the tracker's floor applies); the same here."""
+    tiny = WEAVE.replace("position_sigma: 3.0", "position_sigma: 1.0e-170")
+    mission = _mission(tiny)
+    for seed, run in zip([0, 1], fly_batch(mission, [0, 1]), strict=True):
+        _same(run, fly(mission, seed), f"seed {seed}")

@@ -2,7 +2,7 @@
 
 Every test flies the same measurements through one ``BatchIMMTracker`` and one scalar
 ``TargetTracker(model="imm")`` per run and asserts, at every measurement, that a run is
-diverted exactly when its scalar tracker fades or re-initialises, and that until then
+diverted exactly when its scalar tracker re-initialises, and that until then
 the accept / gate decisions, the counters and the estimates (p, v, a, P; at the
 filter time and ahead of it) agree to rounding.
 
@@ -24,7 +24,7 @@ from sitl_harness.models.measurement import MeasurementModel
 from sitl_harness.models.target import TargetTrajectory
 
 RTOL, ATOL = 1e-8, 1e-9
-DIVERTING = ("faded", "reinitialised", "invalid")  # scalar outcomes the batch hands back
+DIVERTING = ("reinitialised", "invalid")  # scalar outcomes the batch hands back
 
 
 @dataclass(frozen=True)
@@ -230,9 +230,9 @@ def outliers(seq: Sequence, rng: np.random.Generator) -> dict[str, list[int]]:
 
 @pytest.mark.parametrize("velocity", [False, True])
 def test_gating_and_diverts(velocity):
-    """Outliers are refused as there; a run is diverted exactly at the measurement its
-    scalar tracker fades or re-initialises (gated in a row, or after a gap), and
-    matched until then."""
+    """Outliers are refused and manoeuvres faded in as there; a run is diverted exactly
+    at the measurement its scalar tracker re-initialises (gated in a row, or after a
+    gap), and matched until then."""
     seq = measured(16, 200, velocity=velocity, seed0=100)
     kinds = outliers(seq, np.random.default_rng(3))
     batch, scalars, diverted = fly(seq, ahead_s=0.05, max_consecutive_gated=4,
@@ -248,8 +248,10 @@ def test_gating_and_diverts(velocity):
     for b in kinds["jumps"]:
         assert statuses[b] == "reinitialised"
         assert batch.counters["gated"][b] == 3  # three refused, the fourth re-initialises
-    for b in kinds["manoeuvre"]:
-        assert statuses[b] == "faded"
+    for b in kinds["manoeuvre"]:  # followed with fading factors, as the scalar tracker,
+        # until the bend outgrows FADE_MAX and both re-initialise
+        assert statuses.get(b, "reinitialised") == "reinitialised"
+        assert batch.counters["faded"][b] == scalars[b].counters["faded"] >= 1
         assert batch.counters["gated"][b] >= 2  # refused until a chain of 3 starts a fade
     for b in kinds["gap"]:
         assert statuses[b] == "reinitialised" and diverted[b][0] == 95
@@ -277,14 +279,15 @@ def test_tracker_parameters(kw):
 
 
 def test_coherence_threshold():
-    """With ``manoeuvre_run=1`` a gated measurement fades (diverts) iff it is coherent
-    with the one before: single displacements swept across the ``_coherent`` bound."""
+    """With ``manoeuvre_run=1`` a gated measurement fades iff it is coherent with the
+    one before: single displacements swept across the ``_coherent`` bound."""
     seq = measured(16, 80, seed0=300)
     d = np.linspace(5.0, 12.5, 16)  # [m], along (1, 1, 1) / sqrt(3)
     seq.p[50] += d[:, None] / np.sqrt(3.0)
-    batch, _, diverted = fly(seq, manoeuvre_run=1)
-    faded = {b for b, (k, s) in diverted.items() if s == "faded" and k == 50}
-    assert set(diverted) == faded == set(np.flatnonzero(batch.diverted))
+    batch, scalars, diverted = fly(seq, manoeuvre_run=1)
+    assert not diverted and not batch.diverted.any()
+    faded = set(np.flatnonzero(batch.counters["faded"] == 1))
+    assert faded == {b for b in range(16) if scalars[b].counters["faded"] == 1}
     refused = set(np.flatnonzero(batch.counters["gated"] == 1))
     assert faded and refused and not faded & refused  # both sides of the bound
 

@@ -50,7 +50,6 @@ LAWS = {
 @pytest.mark.parametrize("name", sorted(LAWS))
 def test_batch_equals_rows(name: str) -> None:
     law = LAWS[name]
-    assert law.batchable is None
     eng = _batch(np.random.default_rng(7), 400)
     v_cmd, ok = law.command_batch(eng)
     assert v_cmd.shape == (400, 3) and ok.shape == (400,)
@@ -81,8 +80,27 @@ def test_shaping_opposite_los_matches() -> None:
                                        rtol=1e-12, atol=1e-12)
 
 
-def test_table1_case_has_no_batch_form() -> None:
-    law = ParallelNavigation(case=2)
-    assert law.batchable == "case 2 (literal Table 1)"
-    with pytest.raises(ValueError, match="vector form"):
-        law.command_batch(_batch(np.random.default_rng(1), 4))
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_table1_batch_equals_rows(case: int) -> None:
+    """The literal Table 1 branches (eqs 14-17, 21-22) over a batch, infeasible rows
+    (arcsin argument > 1) included, equal the one-engagement evaluation."""
+    law = ParallelNavigation(case=case, negative_speed=case > 2)
+    eng = _batch(np.random.default_rng(case), 400)
+    v_cmd, ok = law.command_batch(eng)
+    for b in range(400):
+        one = law.command(_row(eng, b))
+        np.testing.assert_allclose(v_cmd[b], one.v_cmd, rtol=1e-12, atol=1e-11,
+                                   err_msg=f"case {case} row {b}")
+        assert bool(ok[b]) == one.feasible, (case, b)
+    assert 0 < ok.sum() < 400
+    # the branches are one law: the vector form's velocity where feasible
+    v_vec, ok_vec = ParallelNavigation().command_batch(eng)
+    both = ok & ok_vec
+    np.testing.assert_allclose(v_cmd[both], v_vec[both], rtol=1e-9, atol=1e-9)
+
+
+def test_table1_batch_refuses_unknown_case() -> None:
+    from guidance.parallel import table1_velocity_batch
+
+    with pytest.raises(ValueError, match="cases 1-4"):
+        table1_velocity_batch(5, np.ones((2, 3)) / np.sqrt(3), np.zeros((2, 3)), 10.0)
