@@ -45,7 +45,7 @@ if str(HERE) not in sys.path:
 
 from machine import machine_info  # noqa: E402
 
-from companion.campaign import parse_sweep, plan_campaign  # noqa: E402
+from companion.campaign import parse_sweep, plan_campaign, plan_from_file  # noqa: E402
 from companion.campaign_backends import default_workers, run_local  # noqa: E402
 from companion.mission import parse_raw_text  # noqa: E402
 
@@ -170,7 +170,7 @@ def _profile(n: int = 256) -> list[dict]:
 
 
 def _markdown(results: list[dict], profile: list[dict], info: dict, speedup: float,
-              agree: dict) -> str:
+              agree: dict, agree_ex1: dict) -> str:
     lines = [
         "# Campaign throughput (`benchmarks/campaign.py`)",
         "",
@@ -194,17 +194,21 @@ def _markdown(results: list[dict], profile: list[dict], info: dict, speedup: flo
         "per CPU-second actually used (this process and the pool's workers), which "
         "other load on the machine does not lower. `us per step`: wall x workers per "
         "simulated engagement step. `diverted`: runs the lockstep engine handed back "
-        "(a manoeuvre fused with a fading factor, a re-initialisation), flown one by one "
-        "and included in the figures.",
+        "(the track re-initialised), flown one by one and included in the figures.",
         "",
         f"The goal needs {1e6 * 60 / (GOAL * STEPS):.0f} us per simulated step on one core. "
         f"Lockstep against one by one on the same mission and seeds: **{speedup}x** "
-        "engagements per CPU-minute. The perfect-measurement rows are one engagement "
-        "per grid point (a sweep), which the lockstep engine does not batch.",
+        "engagements per CPU-minute. The perfect-measurement rows are a sweep of "
+        "noise-free grid points, one engagement each: the lockstep engine batches the "
+        "seeds of a point, not different points, so these are flown one by one.",
         "",
         f"Same seeds, both engines ({agree['runs']} runs): {agree['same_outcome']} equal "
         f"outcomes, largest intercept-time difference {agree['max_time_diff_s']:.2e} s, "
-        f"largest miss-distance difference {agree['max_miss_diff_m']:.2e} m.",
+        f"largest miss-distance difference {agree['max_miss_diff_m']:.2e} m. On "
+        f"`example1_case1_noisy.yaml` ({agree_ex1['runs']} runs, "
+        f"{agree_ex1['intercepted']} intercepts): {agree_ex1['same_outcome']} equal "
+        f"outcomes, largest differences {agree_ex1['max_time_diff_s']:.2e} s and "
+        f"{agree_ex1['max_miss_diff_m']:.2e} m.",
         "",
         "Where the lockstep engine spends its time on a chunk of 256 seeds (cProfile, "
         "share of `fly_batch`):",
@@ -243,6 +247,12 @@ def main() -> int:
     for r in results:
         r.pop("_runs")
         print(json.dumps(r), flush=True)
+    # a second agreement check on a mission that intercepts: the paper's Example 1 with
+    # noise (Table 1 case 1, LOS shaping, a manoeuvring target the tracker fades in)
+    ex1 = plan_from_file(ROOT / "config" / "missions" / "noisy" / "example1_case1_noisy.yaml",
+                         args.baseline, 0)
+    agree_ex1 = _agreement({"_runs": run_local(ex1, workers=1).runs},
+                           {"_runs": run_local(ex1, workers=1, lockstep=False).runs})
     lock1 = results[0]
     speedup = round(lock1["engagements_per_cpu_min"] / single["engagements_per_cpu_min"], 2)
     profile = _profile()
@@ -250,9 +260,10 @@ def main() -> int:
     RESULTS.mkdir(exist_ok=True)
     payload = {"goal_engagements_per_min_per_core": GOAL, "steps_per_engagement": STEPS,
                "results": results, "lockstep_speedup_per_cpu": speedup,
-               "lockstep_vs_single": first, "profile_lockstep": profile, "machine": info}
+               "lockstep_vs_single": first, "lockstep_vs_single_example1": agree_ex1,
+               "profile_lockstep": profile, "machine": info}
     (RESULTS / "campaign.json").write_text(json.dumps(payload, indent=2) + "\n")
-    md = _markdown(results, profile, info, speedup, first)
+    md = _markdown(results, profile, info, speedup, first, agree_ex1)
     (RESULTS / "campaign.md").write_text(md)
     print(md)
     return 0

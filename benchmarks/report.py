@@ -611,9 +611,11 @@ def campaign(d: dict[str, Any], sec: Section) -> None:
     sec.wall_s = sum(r["wall_s"] for r in rows if _num(r.get("wall_s"))) or None
     sec.summary += [
         f"Obstacle-free engagements of {count(steps)} steps (60 s at 20 Hz), local "
-        "backend. Noisy measurement: the lockstep engine (a chunk of seeds per numpy "
-        "call) against the one-engagement simulator on the same seeds in the same run; "
-        "perfect measurement: one engagement per grid point, one by one.", ""]
+        "backend. Noisy measurement (a campaign: the noise re-drawn per run): the "
+        "lockstep engine (a chunk of seeds per numpy call) against the one-engagement "
+        "simulator on the same seeds in the same run. Perfect measurement: a sweep of "
+        "noise-free grid points, one engagement each, flown one by one (the lockstep "
+        "engine batches the seeds of a point, not different points).", ""]
     sec.summary += table(
         ["measurement", "engine", "workers", "engagements", "eng/min/core",
          "eng per CPU-min", "us per step", "diverted"],
@@ -630,6 +632,15 @@ def campaign(d: dict[str, Any], sec: Section) -> None:
             f"({cell(agree.get('intercepted'))} intercepts); largest "
             f"differences: intercept time {cell(agree.get('max_time_diff_s'))} s, miss "
             f"distance {cell(agree.get('max_miss_diff_m'))} m."]
+    ex1 = d.get("lockstep_vs_single_example1") or {}
+    if ex1:
+        sec.summary += [
+            "", f"The same check on the paper's Example 1 with noise (Table 1 case 1, LOS "
+            f"shaping, a manoeuvring target): {count(ex1.get('runs'))} runs, "
+            f"{cell(ex1.get('intercepted'))} intercepts, {count(ex1.get('same_outcome'))} "
+            f"equal outcomes; largest differences: intercept time "
+            f"{cell(ex1.get('max_time_diff_s'))} s, miss distance "
+            f"{cell(ex1.get('max_miss_diff_m'))} m."]
     prof = d.get("profile_noisy") or d.get("profile_lockstep") or []
     if prof:
         sec.detail += table(["part of a lockstep chunk", "share"],
@@ -638,8 +649,10 @@ def campaign(d: dict[str, Any], sec: Section) -> None:
         best = max((r for r in rows if r.get("kind") == kind),
                    key=lambda r: r.get("engagements_per_min_per_core") or 0.0)
         rate = best.get("engagements_per_min_per_core")
+        what = ("campaign runs, noisy measurement" if kind == "noisy" else
+                f"a sweep of noise-free points ({kind} measurement)")
         sec.goals.append(Goal(
-            f">= {f(goal, 0)} engagements per minute per core ({kind} measurement)",
+            f">= {f(goal, 0)} engagements per minute per core, {what}",
             f"{f(rate, 1)} ({cell(best.get('engine', 'single'))}, "
             f"{cell(best.get('workers'))} worker(s))",
             rate >= goal if _num(rate) and _num(goal) else None))
