@@ -14,7 +14,9 @@ it ends in a hit). Two measurement models:
   are compared run by run.
 * ``perfect``: the mission's default exact measurement (pass-through estimator). The
   backend flies a noise-free grid point once whatever the number of seeds, so these
-  are distinct engagements: a sweep over the target's speed, one run per point.
+  are distinct engagements: a sweep over the target's speed, one run per point. The
+  points differ only in the target's motion, so the lockstep engine flies them in one
+  batch per worker; the baseline flies the first points one by one.
 
 Each is measured in this process (``--workers 1``: one core, the per-core figure) and
 with the process pool over every core (wall-clock engagements per minute divided by
@@ -170,7 +172,8 @@ def _profile(n: int = 256) -> list[dict]:
 
 
 def _markdown(results: list[dict], profile: list[dict], info: dict, speedup: float,
-              agree: dict, agree_ex1: dict) -> str:
+              agree: dict, agree_ex1: dict, speedup_perfect: float,
+              agree_perfect: dict) -> str:
     lines = [
         "# Campaign throughput (`benchmarks/campaign.py`)",
         "",
@@ -199,8 +202,11 @@ def _markdown(results: list[dict], profile: list[dict], info: dict, speedup: flo
         f"The goal needs {1e6 * 60 / (GOAL * STEPS):.0f} us per simulated step on one core. "
         f"Lockstep against one by one on the same mission and seeds: **{speedup}x** "
         "engagements per CPU-minute. The perfect-measurement rows are a sweep of "
-        "noise-free grid points, one engagement each: the lockstep engine batches the "
-        "seeds of a point, not different points, so these are flown one by one.",
+        "noise-free grid points over the target's speed, one engagement each: the "
+        "lockstep engine flies points that differ only in the target's motion in one "
+        f"batch, **{speedup_perfect}x** the one-by-one rate; "
+        f"{agree_perfect['same_outcome']} of {agree_perfect['runs']} equal outcomes, "
+        f"largest miss-distance difference {agree_perfect['max_miss_diff_m']:.2e} m.",
         "",
         f"Same seeds, both engines ({agree['runs']} runs): {agree['same_outcome']} equal "
         f"outcomes, largest intercept-time difference {agree['max_time_diff_s']:.2e} s, "
@@ -229,8 +235,10 @@ def main() -> int:
                     help="noisy engagements per worker, lockstep engine")
     ap.add_argument("--baseline", type=int, default=24,
                     help="noisy engagements flown one by one (the same seeds' baseline)")
-    ap.add_argument("--perfect", type=int, default=80,
-                    help="perfect-measurement engagements per measurement")
+    ap.add_argument("--perfect", type=int, default=512,
+                    help="perfect-measurement engagements (sweep points) per worker, lockstep")
+    ap.add_argument("--perfect-baseline", type=int, default=48,
+                    help="perfect-measurement sweep points flown one by one")
     ap.add_argument("--workers", type=int, default=default_workers(),
                     help="workers of the pool measurement (default: every core)")
     args = ap.parse_args()
@@ -242,8 +250,14 @@ def main() -> int:
         if workers == 1:
             first = _agreement({"_runs": [p[:args.baseline] for p in r["_runs"]]}, single)
     results.append(single)
+    single_perfect = _measure("perfect", args.perfect_baseline, 1, lockstep=False)
     for workers in sorted({1, args.workers}):
-        results.append(_measure("perfect", args.perfect * workers, workers))
+        r = _measure("perfect", args.perfect * workers, workers)
+        results.append(r)
+        if workers == 1:
+            first_perfect = _agreement(
+                {"_runs": r["_runs"][:args.perfect_baseline]}, single_perfect)
+    results.append(single_perfect)
     for r in results:
         r.pop("_runs")
         print(json.dumps(r), flush=True)
@@ -255,15 +269,22 @@ def main() -> int:
                            {"_runs": run_local(ex1, workers=1, lockstep=False).runs})
     lock1 = results[0]
     speedup = round(lock1["engagements_per_cpu_min"] / single["engagements_per_cpu_min"], 2)
+    perfect1 = next(r for r in results if r["kind"] == "perfect" and r["workers"] == 1
+                    and r["engine"] == "lockstep")
+    speedup_perfect = round(perfect1["engagements_per_cpu_min"]
+                            / single_perfect["engagements_per_cpu_min"], 2)
     profile = _profile()
     info = machine_info("filterpy", "scipy", "ray", "tqdm")
     RESULTS.mkdir(exist_ok=True)
     payload = {"goal_engagements_per_min_per_core": GOAL, "steps_per_engagement": STEPS,
                "results": results, "lockstep_speedup_per_cpu": speedup,
+               "lockstep_speedup_per_cpu_perfect": speedup_perfect,
                "lockstep_vs_single": first, "lockstep_vs_single_example1": agree_ex1,
+               "lockstep_vs_single_perfect": first_perfect,
                "profile_lockstep": profile, "machine": info}
     (RESULTS / "campaign.json").write_text(json.dumps(payload, indent=2) + "\n")
-    md = _markdown(results, profile, info, speedup, first, agree_ex1)
+    md = _markdown(results, profile, info, speedup, first, agree_ex1, speedup_perfect,
+                   first_perfect)
     (RESULTS / "campaign.md").write_text(md)
     print(md)
     return 0

@@ -612,10 +612,11 @@ def campaign(d: dict[str, Any], sec: Section) -> None:
     sec.summary += [
         f"Obstacle-free engagements of {count(steps)} steps (60 s at 20 Hz), local "
         "backend. Noisy measurement (a campaign: the noise re-drawn per run): the "
-        "lockstep engine (a chunk of seeds per numpy call) against the one-engagement "
+        "lockstep engine (a chunk of runs per numpy call) against the one-engagement "
         "simulator on the same seeds in the same run. Perfect measurement: a sweep of "
-        "noise-free grid points, one engagement each, flown one by one (the lockstep "
-        "engine batches the seeds of a point, not different points).", ""]
+        "noise-free grid points over the target's speed, one engagement each (points "
+        "that differ only in the target's motion share a lockstep batch), against the "
+        "first points one by one.", ""]
     sec.summary += table(
         ["measurement", "engine", "workers", "engagements", "eng/min/core",
          "eng per CPU-min", "us per step", "diverted"],
@@ -632,6 +633,14 @@ def campaign(d: dict[str, Any], sec: Section) -> None:
             f"({cell(agree.get('intercepted'))} intercepts); largest "
             f"differences: intercept time {cell(agree.get('max_time_diff_s'))} s, miss "
             f"distance {cell(agree.get('max_miss_diff_m'))} m."]
+    perf = d.get("lockstep_vs_single_perfect") or {}
+    if perf:
+        sec.summary += [
+            "", f"Perfect-measurement sweep, lockstep against one by one: "
+            f"**{times(d.get('lockstep_speedup_per_cpu_perfect'))}** engagements per "
+            f"CPU-minute; {count(perf.get('same_outcome'))} of {count(perf.get('runs'))} "
+            f"equal outcomes; largest miss-distance difference "
+            f"{cell(perf.get('max_miss_diff_m'))} m."]
     ex1 = d.get("lockstep_vs_single_example1") or {}
     if ex1:
         sec.summary += [

@@ -271,6 +271,9 @@ class PointSpec:
     fingerprint: str  # of (raw, base_dir): workers cache the built mission under it
     # why the lockstep engine (companion.campaign_batch) cannot fly this point; None: it can
     lockstep_reason: str | None
+    # points with the same group (all but the target's motion and the seed are equal)
+    # fly in one lockstep batch; None where the engine cannot fly the point
+    lockstep_group: str | None = None
 
     def mission(self) -> Mission:
         return mission_from_raw(copy.deepcopy(self.raw), {}, self.file, self.base_dir)
@@ -344,14 +347,31 @@ def plan_campaign(raw: RawMission, lines: LineMap, file: str, base_dir: Path | N
             continue
         meas = mission.target.measurement
         noise_free = meas.position_sigma_m == 0.0 and meas.velocity_sigma_m_s == 0.0
-        lockstep = ("no measurement noise: the engagement is flown once" if noise_free
-                    else batch_reason(mission))
+        why = batch_reason(mission)
         points.append(PointSpec(index, overrides, point_raw, file, base_dir, noise_free,
-                                _fingerprint(point_raw, base_dir), lockstep))
+                                _fingerprint(point_raw, base_dir), why,
+                                None if why else _lockstep_group(point_raw, base_dir)))
     if problems:
         raise CampaignInputError(list(dict.fromkeys(problems)))
     return CampaignPlan(base.name, runs, base_seed, tuple(points),
                         tuple(v.name for v in base.vehicles), swept=bool(sweeps))
+
+
+TARGET_MOTION_KEYS = ("position", "speed", "flight_path_angle", "heading", "waypoints")
+
+
+def _lockstep_group(raw: RawMission, base_dir: Path | None) -> str:
+    """The fingerprint of everything but the target's motion and the measurement seed:
+    grid points with the same one can fly in one lockstep batch (``fly_batch`` takes
+    each run's target)."""
+    rest = copy.deepcopy(raw)
+    target = rest.get("target")
+    if isinstance(target, dict):
+        for key in TARGET_MOTION_KEYS:
+            target.pop(key, None)
+        if isinstance(target.get("measurement"), dict):
+            target["measurement"].pop("seed", None)
+    return _fingerprint(rest, base_dir)
 
 
 def _fingerprint(raw: RawMission, base_dir: Path | None) -> str:

@@ -77,71 +77,132 @@ def _built(point: PointSpec) -> tuple[Mission, object]:
     return mission, occupancy
 
 
-def run_chunk(point: PointSpec, seeds: range, lockstep: bool = True,
-              ) -> tuple[list[RunOutcomes], dict[str, int]]:
-    """Fly ``seeds`` (in order) at one grid point: with the lockstep engine where the
-    point allows it (``lockstep`` and ``point.lockstep_reason`` None), each diverted run
-    and every other point one by one. Returns the outcomes in seed order and the count
-    of runs per engine (``CampaignResult.engine``); bad input as CampaignInputError."""
-    from companion.offline import MissionInputError
+@dataclass(frozen=True)
+class Part:
+    """Consecutive seeds of one grid point inside a chunk."""
 
-    mission, occupancy = _built(point)
+    point: int  # index into plan.points
+    start: int  # run index of the first seed
+    stop: int
+    counts: int  # runs this part stands for (runs for a noise-free point flown once)
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """One task: parts of one point, or, for the lockstep engine, parts of grid points
+    that differ only in the target's motion (one batch)."""
+
+    parts: tuple[Part, ...]
+
+    @property
+    def counts(self) -> int:
+        return sum(part.counts for part in self.parts)
+
+
+def run_chunk(points: tuple[PointSpec, ...], seeds: tuple[range, ...], lockstep: bool = True,
+              ) -> tuple[list[list[RunOutcomes]], dict[str, int]]:
+    """Fly each part's ``seeds`` (in order) at its grid point ``points[i]``: in one
+    lockstep batch where the points allow it (``lockstep`` and every
+    ``lockstep_reason`` None), each diverted run and every other point one by one.
+    Returns the outcomes per part in seed order and the count of engagements per engine
+    (``CampaignResult.engine``); bad input as CampaignInputError."""
+    from companion.offline import MissionInputError, target_path
+
+    built = [_built(point) for point in points]
+    if lockstep and all(point.lockstep_reason is None for point in points):
+        from companion.campaign_batch import fly_batch
+
+        rows = [(i, seed) for i, part in enumerate(seeds) for seed in part]
+        for point, (mission, _) in zip(points, built, strict=True):
+            with _named(point, MissionInputError):  # a target that cannot be flown
+                target_path(mission)
+        batch = fly_batch(built[0][0], [seed for _, seed in rows],
+                          [built[i][0].target for i, _ in rows])
+        diverted = [n for n, o in enumerate(batch) if o is None]
+        for n in diverted:
+            i, seed = rows[n]
+            with _named(points[i], MissionInputError):
+                batch[n] = fly(built[i][0], seed, built[i][1])
+        out: list[list[RunOutcomes]] = [[] for _ in points]
+        for (i, _), outcome in zip(rows, batch, strict=True):
+            out[i].append(outcome)  # type: ignore[arg-type]
+        return out, {"lockstep": len(rows) - len(diverted), "single": len(diverted),
+                     "diverted": len(diverted)}
+    out = []
+    for point, (mission, occupancy), part in zip(points, built, seeds, strict=True):
+        with _named(point, MissionInputError):
+            out.append([fly(mission, seed, occupancy) for seed in part])
+    flown = sum(len(part) for part in seeds)
+    return out, {"lockstep": 0, "single": flown, "diverted": 0}
+
+
+@contextlib.contextmanager
+def _named(point: PointSpec, error: type[Exception]) -> Iterator[None]:
+    """A mission error of ``point`` as CampaignInputError naming the file and sweep."""
     try:
-        if lockstep and point.lockstep_reason is None:
-            from companion.campaign_batch import fly_batch
-
-            batch = fly_batch(mission, seeds)
-            diverted = [n for n, o in enumerate(batch) if o is None]
-            for n in diverted:
-                batch[n] = fly(mission, seeds[n], occupancy)
-            out: list[RunOutcomes] = batch  # type: ignore[assignment]
-            return out, {"lockstep": len(seeds) - len(diverted), "single": len(diverted),
-                         "diverted": len(diverted)}
-        return ([fly(mission, seed, occupancy) for seed in seeds],
-                {"lockstep": 0, "single": len(seeds), "diverted": 0})
-    except MissionInputError as exc:
+        yield
+    except error as exc:
         note = ", ".join(f"--sweep {k}={v}" for k, v in point.overrides)
         raise CampaignInputError(
             [f"{point.file}: {exc}" + (f" (with {note})" if note else "")]) from None
 
 
-@dataclass(frozen=True)
-class Chunk:
-    point: int  # index into plan.points
-    start: int  # run index of the first seed
-    stop: int
-    counts: int  # runs this chunk stands for (runs for a noise-free point flown once)
-
-
 def chunks(plan: CampaignPlan, chunk: int | None, workers: int,
            lockstep: bool = True, single_chunk: int | None = None) -> list[Chunk]:
-    """Consecutive seeds per grid point, unless ``chunk`` says otherwise: about four
-    chunks per worker (at most ``CHUNK_MAX`` runs each, so the progress bar moves);
-    for a point the lockstep engine flies, an even share of its runs per worker, at
-    most ``LOCKSTEP_CHUNK_MAX`` (the engine's cost per run falls with the chunk).
-    A task costs about a millisecond to hand over; a run, hundreds of them.
-    ``single_chunk`` replaces the default for the points flown one by one."""
+    """The plan's tasks, unless ``chunk`` says otherwise:
+
+    * a point flown one by one: consecutive seeds, about four chunks per worker (at
+      most ``CHUNK_MAX`` runs each, so the progress bar moves; ``single_chunk``
+      replaces this default); a noise-free point is one engagement standing for all;
+    * points the lockstep engine flies: grouped by ``lockstep_group`` (the same
+      mission but for the target's motion), every group's runs (a noise-free point's
+      one engagement) cut into an even share per worker, at most
+      ``LOCKSTEP_CHUNK_MAX`` (the engine's cost per run falls with the batch).
+
+    A task costs about a millisecond to hand over; a run, hundreds of them."""
     def locked(p: PointSpec) -> bool:
         return lockstep and p.lockstep_reason is None
 
     noisy = sum(not p.noise_free and not locked(p) for p in plan.points)
     step = chunk or single_chunk or max(
         1, min(CHUNK_MAX, math.ceil(noisy * plan.runs / max(4 * workers, 1))))
-    lock_size = chunk or max(1, min(LOCKSTEP_CHUNK_MAX, math.ceil(plan.runs / max(workers, 1))))
     out = []
+    groups: dict[str, list[Part]] = {}  # lockstep group -> one-run parts, in plan order
     for p, point in enumerate(plan.points):
-        if point.noise_free:
-            out.append(Chunk(p, 0, 1, plan.runs))
-            continue
-        size = lock_size if locked(point) else step
-        for start in range(0, plan.runs, size):
-            stop = min(start + size, plan.runs)
-            out.append(Chunk(p, start, stop, stop - start))
+        if locked(point):
+            rows = groups.setdefault(point.lockstep_group or "", [])
+            rows += ([Part(p, 0, 1, plan.runs)] if point.noise_free else
+                     [Part(p, i, i + 1, 1) for i in range(plan.runs)])
+        elif point.noise_free:
+            out.append(Chunk((Part(p, 0, 1, plan.runs),)))
+        else:
+            for start in range(0, plan.runs, step):
+                stop = min(start + step, plan.runs)
+                out.append(Chunk((Part(p, start, stop, stop - start),)))
+    for rows in groups.values():
+        size = chunk or max(1, min(LOCKSTEP_CHUNK_MAX, math.ceil(len(rows) / max(workers, 1))))
+        for begin in range(0, len(rows), size):
+            out.append(Chunk(_merged(rows[begin:begin + size])))
     return out
 
 
-def _seeds(plan: CampaignPlan, c: Chunk) -> range:
-    return range(plan.seed + c.start, plan.seed + c.stop)
+def _merged(rows: list[Part]) -> tuple[Part, ...]:
+    """Consecutive one-run parts of the same point as one part."""
+    parts: list[Part] = []
+    for row in rows:
+        last = parts[-1] if parts else None
+        if (last is not None and last.point == row.point and last.stop == row.start
+                and last.counts == last.stop - last.start and row.counts == 1):
+            parts[-1] = Part(last.point, last.start, row.stop, last.counts + 1)
+        else:
+            parts.append(row)
+    return tuple(parts)
+
+
+def _task(plan: CampaignPlan, c: Chunk) -> tuple[tuple[PointSpec, ...], tuple[range, ...]]:
+    """``run_chunk``'s points and seed ranges for chunk ``c``."""
+    return (tuple(plan.points[part.point] for part in c.parts),
+            tuple(range(plan.seed + part.start, plan.seed + part.stop) for part in c.parts))
 
 
 class _Collector:
@@ -153,15 +214,16 @@ class _Collector:
         self.flown = 0
         self.engine = {"lockstep": 0, "single": 0, "diverted": 0}
 
-    def add(self, c: Chunk, flown: tuple[list[RunOutcomes], dict[str, int]]) -> None:
-        outcomes, engine = flown
-        self.flown += len(outcomes)
+    def add(self, c: Chunk, flown: tuple[list[list[RunOutcomes]], dict[str, int]]) -> None:
+        per_part, engine = flown
         for key, n in engine.items():
             self.engine[key] += n
-        if c.counts != c.stop - c.start:  # noise-free: one engagement stands for all
-            self.runs[c.point] = [outcomes[0]] * self.plan.runs
-        else:
-            self.runs[c.point][c.start:c.stop] = outcomes
+        for part, outcomes in zip(c.parts, per_part, strict=True):
+            self.flown += len(outcomes)
+            if part.counts != part.stop - part.start:  # noise-free: one stands for all
+                self.runs[part.point] = [outcomes[0]] * self.plan.runs
+            else:
+                self.runs[part.point][part.start:part.stop] = outcomes
 
     def result(self, backend: str, wall_s: float) -> CampaignResult:
         assert all(r is not None for point in self.runs for r in point)
@@ -187,7 +249,7 @@ def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None 
         if chunk is None:  # in this process a chunk costs nothing: report every run
             todo = chunks(plan, None, 1, lockstep, single_chunk=1)
         for c in todo:
-            collect.add(c, run_chunk(plan.points[c.point], _seeds(plan, c), lockstep))
+            collect.add(c, run_chunk(*_task(plan, c), lockstep))
             progress(c.counts)
         return collect.result("local", time.perf_counter() - t0)
     import multiprocessing as mp
@@ -195,8 +257,7 @@ def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None 
     ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     try:
-        pending = {pool.submit(run_chunk, plan.points[c.point], _seeds(plan, c), lockstep): c
-                   for c in todo}
+        pending = {pool.submit(run_chunk, *_task(plan, c), lockstep): c for c in todo}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
@@ -211,9 +272,7 @@ def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None 
 def _ray_results(plan: CampaignPlan, todo: list[Chunk], ray, lockstep: bool,
                  ) -> Iterator[tuple[Chunk, tuple]]:
     remote = ray.remote(num_cpus=1, max_retries=1)(run_chunk)
-    point_refs = [ray.put(p) for p in plan.points]
-    pending = {remote.remote(point_refs[c.point], _seeds(plan, c), lockstep): c
-               for c in todo}
+    pending = {remote.remote(*_task(plan, c), lockstep): c for c in todo}
     try:
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)

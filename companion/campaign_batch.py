@@ -32,19 +32,22 @@ caller re-flies it with :func:`companion.campaign.fly`.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from companion.campaign import RunOutcomes, VehicleOutcome
-from companion.mission_model import Mission
+from companion.mission_model import Mission, TargetSpec
 from companion.nav_step import leaves_fence, nav_params
 from companion.offline import initial_state, target_path
 from estimation.batch_tracker import BatchIMMTracker
+from estimation.target_estimate import PerfectMeasurementBatch
 from guidance.intercept import step_approach_batch
 from guidance.law import Engagement
 from guidance.limits import FlightBatch, apply_limits_batch
 from guidance.oracle import oracle_time_piecewise
 from sitl_harness.models.measurement import BLOCK, MeasurementModel, noise_block
+from sitl_harness.models.target import TargetTrajectory
 from sitl_harness.models.vehicle import VehicleDynamics, advance_batch
 
 
@@ -54,8 +57,6 @@ def batch_reason(mission: Mission) -> str | None:
         return "obstacles: the collision guard searches per engagement"
     if mission.arrival != "independent":
         return f"arrival: {mission.arrival} couples the vehicles"
-    if mission.target.measurement.is_perfect:
-        return "perfect measurement: every seed flies the same engagement"
     return None
 
 
@@ -75,9 +76,14 @@ class _Noise:
         return self._draws[:, i, :]
 
 
-def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None]:
+def fly_batch(mission: Mission, seeds: Sequence[int],
+              targets: Sequence[TargetSpec] | None = None) -> list[RunOutcomes | None]:
     """Fly ``mission`` once per measurement seed, in lockstep; per seed the vehicles'
     outcomes (as :func:`companion.campaign.fly`), None for a diverted run.
+
+    ``targets`` (one per seed) replaces the mission's target motion run by run: grid
+    points that differ only in the target's ``position``, ``speed``, angles or
+    ``waypoints`` fly in one batch (the target's ``measurement`` is the mission's).
     ``ValueError`` if :func:`batch_reason` names a reason."""
     why = batch_reason(mission)
     if why is not None:
@@ -85,18 +91,37 @@ def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None
     S = len(seeds)
     Ts = mission.sample_time_s
     R = mission.capture_radius_m
-    K, traj, p_G = target_path(mission)
     meas = mission.target.measurement
-    sensor = MeasurementModel(meas, traj)
+    if targets is not None and len(targets) != S:
+        raise ValueError(f"{len(targets)} targets for {S} seeds")
+    # each distinct target motion: its path, sensor and the rows that fly against it
+    motions: dict[int, tuple[TargetTrajectory, np.ndarray, MeasurementModel, list[int]]] = {}
+    row_motion = []
+    for s in range(S):
+        tg = mission.target if targets is None else targets[s]
+        if id(tg) not in motions:
+            row_mission = replace(mission, target=replace(tg, measurement=meas))
+            K, traj, path = target_path(row_mission)
+            motions[id(tg)] = (traj, path, MeasurementModel(meas, traj), [])
+        motions[id(tg)][3].append(s)
+        row_motion.append(id(tg))
+    groups = [(sensor, np.array(rows)) for _, _, sensor, rows in motions.values()]
+    p_G = np.stack([motions[m][1] for m in row_motion], axis=1)  # (K + 1, S, 3)
+    sensor = groups[0][0]  # the sample times and dropouts are every row's
     noise = _Noise(seeds)
     sp, sv = sensor.position_sigma_m, sensor.velocity_sigma_m_s
     # as Navigator.measure: a zero variance (an exact sensor) takes the tracker's floor
     R_p = np.full(3, sp * sp) if sp * sp > 0.0 else None
-    tracker = BatchIMMTracker.from_measurement_spec(meas, S)
+    # as make_estimator(exact=True): the pass-through for the default perfect measurement
+    perfect = meas.is_perfect
+    tracker = (PerfectMeasurementBatch(S) if perfect
+               else BatchIMMTracker.from_measurement_spec(meas, S))
+    diverted = np.zeros(S, dtype=bool) if perfect else tracker.diverted
     fence = None if mission.geofence is None else mission.geofence.bounds_m
 
     V = len(mission.vehicles)
-    params, dyns, oracles = [], [], []
+    params, dyns = [], []
+    oracles = np.zeros((V, S))
     p = np.zeros((V, S, 3))
     v = np.zeros((V, S, 3))
     flights: list[FlightBatch] = []
@@ -108,19 +133,26 @@ def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None
         params.append(nav_params(spec, Ts, fence_m=fence, los_covariance=False))
         dyns.append(VehicleDynamics(spec.limits, spec.dynamics.time_constant_s,
                                     spec.dynamics.max_accel_m_s2))
-        state = initial_state(spec, p_G[0])
-        p[j], v[j] = state.p_m, state.v_m_s
-        flights.append(FlightBatch.stack([state.flight] * S))
-        oracles.append(oracle_time_piecewise(p_G, Ts, spec.position_m, spec.limits.v_max_m_s,
-                                             R, mission.max_time_s))
-        d0 = float(np.linalg.norm(p_G[0] - spec.position_m))
+        starts = []
+        for _, path, _, rows in motions.values():
+            state = initial_state(spec, path[0])  # heading toward this target's start
+            starts += [(r, state) for r in rows]
+            t_star = oracle_time_piecewise(path, Ts, spec.position_m, spec.limits.v_max_m_s,
+                                           R, mission.max_time_s)
+            oracles[j, rows] = np.nan if t_star is None else t_star
+        by_row = dict(starts)
+        states = [by_row[r] for r in range(S)]
+        p[j] = spec.position_m
+        v[j] = np.stack([st.v_m_s for st in states])
+        flights.append(FlightBatch.stack([st.flight for st in states]))
+        d0 = np.linalg.norm(p_G[0] - spec.position_m, axis=-1)
         miss[j] = d0
-        if d0 <= R:
-            intercepted[j], time_s[j] = True, 0.0
+        intercepted[j] = d0 <= R
+        time_s[j, d0 <= R] = 0.0
 
     last_sample = -1
     for k in range(K):
-        active = ~intercepted & ~ended & ~tracker.diverted[None, :]
+        active = ~intercepted & ~ended & ~diverted[None, :]
         run_active = active.any(axis=0)
         if not run_active.any():
             break
@@ -128,22 +160,24 @@ def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None
         dt = min(Ts, mission.max_time_s - t)
         n_now = sensor.index_at(t)
         for n in range(last_sample + 1, n_now + 1):
-            truth = sensor.truth(n)  # as MeasurementModel.observe, every seed's draws
-            if truth is None:
+            if sensor.truth(n) is None:  # a dropout (every row's)
                 continue
-            t_n, p_true, v_true = truth
-            w = noise(n)
+            t_n, p_true, v_true = _truths(groups, n, p_G)
+            if perfect:  # sigma 0: the observation is the truth
+                tracker.update(t_n, p_true, v_true, run_active)
+                continue
+            w = noise(n)  # as MeasurementModel.observe, every seed's draws
             tracker.update(t_n, p_true + sp * w[:, :3], v_true + sv * w[:, 3:], R_p,
                            run_active)
         last_sample = max(last_sample, n_now)
-        seen = run_active & tracker.initialised & ~tracker.diverted
-        seen_rows = np.flatnonzero(seen)
+        initialised = tracker.seen if perfect else tracker.initialised
+        seen_rows = np.flatnonzero(run_active & initialised & ~diverted)
         est = tracker.estimate(t, seen_rows) if seen_rows.size else None
         where_est = np.full(S, -1)
         where_est[seen_rows] = np.arange(seen_rows.size)
-        p_G_end = p_G[k] + dt * (p_G[k + 1] - p_G[k]) / Ts
+        p_G_end = p_G[k] + dt * ((p_G[k + 1] - p_G[k]) / Ts)
         for j in range(V):
-            rows = np.flatnonzero(active[j] & ~tracker.diverted)
+            rows = np.flatnonzero(active[j] & ~diverted)
             if rows.size == 0:
                 continue
             prm = params[j]
@@ -172,7 +206,8 @@ def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None
                 v_sp[has] = v_new
             p0 = p[j, rows]
             p1, v1, fl1 = advance_batch(p0, v[j, rows], fl, v_sp, dt, dyns[j])
-            closest, capture = step_approach_batch(p_G[k] - p0, p_G_end - p1, dt, R)
+            closest, capture = step_approach_batch(p_G[k, rows] - p0, p_G_end[rows] - p1,
+                                                   dt, R)
             miss[j, rows] = np.fmin(miss[j, rows], closest)  # as min(): a NaN never wins
             hit = ~np.isnan(capture)
             intercepted[j, rows[hit]] = True
@@ -183,12 +218,33 @@ def fly_batch(mission: Mission, seeds: Sequence[int]) -> list[RunOutcomes | None
 
     out: list[RunOutcomes | None] = []
     for s in range(S):
-        if tracker.diverted[s]:
+        if diverted[s]:
             out.append(None)
             continue
         out.append(tuple(
             VehicleOutcome(spec.name, bool(intercepted[j, s]),
                            None if np.isnan(time_s[j, s]) else float(time_s[j, s]),
-                           float(miss[j, s]), oracles[j], 0)
+                           float(miss[j, s]),
+                           None if np.isnan(oracles[j, s]) else float(oracles[j, s]), 0)
             for j, spec in enumerate(mission.vehicles)))
     return out
+
+
+def _truths(groups: list[tuple[MeasurementModel, np.ndarray]], n: int, p_G: np.ndarray,
+            ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Sample ``n``'s time and every row's true target position and velocity (S, 3):
+    :meth:`MeasurementModel.truth` (one target), or the same arithmetic on the rows'
+    stacked paths ``p_G`` (K + 1, S, 3) (``TargetTrajectory.position`` and ``v_at``:
+    linear within the step, the step's held velocity), checked against one-by-one
+    runs in the tests."""
+    S = p_G.shape[1]
+    sensor = groups[0][0]
+    if len(groups) == 1:
+        t_n, p_true, v_true = sensor.truth(n)
+        return t_n, np.broadcast_to(p_true, (S, 3)), np.broadcast_to(v_true, (S, 3))
+    t_n = sensor.time_of(n)
+    Ts = sensor.trajectory.Ts
+    k = max(int(np.floor(t_n / Ts)), 0)  # TargetTrajectory.position's step
+    p_true = p_G[k] + (t_n - k * Ts) * ((p_G[k + 1] - p_G[k]) / Ts)
+    kv = sensor.held_step(t_n)
+    return t_n, p_true, (p_G[kv + 1] - p_G[kv]) / Ts

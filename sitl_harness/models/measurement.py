@@ -97,8 +97,11 @@ class MeasurementModel:
         t = self.time_of(n)
         if n < 0 or self.in_dropout(t):
             return None
-        k = max(math.floor(t / self.trajectory.Ts + _EPS), 0)
-        return t, self.trajectory.position(t), self.trajectory.v_at(k)
+        return t, self.trajectory.position(t), self.trajectory.v_at(self.held_step(t))
+
+    def held_step(self, t_s: float) -> int:
+        """The trajectory step whose held velocity a sample at ``t_s`` measures."""
+        return max(math.floor(t_s / self.trajectory.Ts + _EPS), 0)
 
     def latest(self, t_s: float) -> Measurement | None:
         """The sample taken last at or before ``t_s`` (``None`` in a dropout)."""

@@ -150,7 +150,6 @@ def test_a_run_does_not_depend_on_its_chunk() -> None:
 
 
 def test_what_it_does_not_fly() -> None:
-    assert "perfect" in batch_reason(_mission(WEAVE.split("  measurement:")[0]))
     walled = WEAVE + "obstacles:\n  - box: {center: [25, 25, 10], size: [10, 10, 20]}\n"
     assert "obstacles" in batch_reason(_mission(walled))
     sync = WEAVE.replace("max_time: 12\n", "max_time: 12\narrival: synchronous\n")
@@ -230,3 +229,64 @@ def test_an_underflowing_sigma_takes_the_trackers_floor() -> None:
     mission = _mission(tiny)
     for seed, run in zip([0, 1], fly_batch(mission, [0, 1]), strict=True):
         _same(run, fly(mission, seed), f"seed {seed}")
+
+
+def _target_sweep(text: str) -> list:
+    """The mission with five target motions: speed, start, heading, a waypoint path."""
+    variants = [
+        text,
+        text.replace("  speed: 9\n", "  speed: 7.5\n"),
+        text.replace("position: [60, 45, 40]", "position: [80, 20, 45]"),
+        text.replace('heading: "-0.6 + 0.8*sin(0.4*t)"', "heading: 0.3"),
+        text.replace('  flight_path_angle: "0.1*sin(0.3*t)"\n  heading: '
+                     '"-0.6 + 0.8*sin(0.4*t)"\n',
+                     "  waypoints: [[90, 60, 40], [100, 20, 35]]\n"),
+    ]
+    return [_mission(v) for v in variants]
+
+
+@pytest.mark.parametrize("noisy", [False, True], ids=["perfect", "noisy"])
+def test_target_motions_fly_in_one_batch(noisy: bool) -> None:
+    """Grid points that differ only in the target's motion share a batch: each row
+    flies its own target (path, oracle, the vehicle's initial heading toward it) and
+    gives the one-engagement outcome; the default perfect measurement included."""
+    text = WEAVE if noisy else WEAVE.split("  measurement:")[0]
+    missions = _target_sweep(text)
+    rows = [(m, seed) for m in missions for seed in ((5, 6) if noisy else (0,))]
+    batch = fly_batch(missions[0], [seed for _, seed in rows], [m.target for m, _ in rows])
+    assert len({run[0].oracle_time_s for run in batch}) == len(missions)
+    for (m, seed), run in zip(rows, batch, strict=True):
+        assert run is not None
+        _same(run, fly(m, seed), f"{m.target.speed_m_s} {seed}")
+    assert any(run[0].intercepted for run in batch)
+    assert not all(run[0].intercepted for run in batch)
+
+
+@pytest.mark.parametrize("noisy", [False, True], ids=["perfect", "noisy"])
+def test_a_target_sweep_is_one_batch(noisy: bool) -> None:
+    """A sweep over the target's motion puts every grid point's runs into one lockstep
+    batch (per worker); each run is the one-by-one run, in its own point's place."""
+    from companion.campaign import parse_sweep
+    from companion.campaign_backends import chunks
+
+    text = WEAVE if noisy else WEAVE.split("  measurement:")[0]
+    raw, lines = parse_raw_text(text, "lockstep.yaml")
+    sweeps = [parse_sweep("target.speed=7,9,11"), parse_sweep('target.heading=0.3,"0.1*t"')]
+    runs = 3 if noisy else 1
+    plan = plan_campaign(raw, lines, "lockstep.yaml", None, runs, 40, sweeps)
+    assert len({p.lockstep_group for p in plan.points}) == 1
+    todo = chunks(plan, None, 1)
+    assert len(todo) == 1 and len(todo[0].parts) == 6 and todo[0].counts == 6 * runs
+    fast = run_local(plan, workers=1)
+    slow = run_local(plan, workers=1, lockstep=False)
+    assert fast.engine["lockstep"] + fast.engine["single"] == fast.flown == 6 * runs
+    assert slow.engine["single"] == 6 * runs
+    for point_fast, point_slow in zip(fast.runs, slow.runs, strict=True):
+        for a, b in zip(point_fast, point_slow, strict=True):
+            _same(a, b, "sweep")
+    pool = run_local(plan, workers=2)  # two batches, the same runs bit for bit
+    assert pool.runs == fast.runs
+    # a sweep of something else than the target's motion: one batch per point
+    other = plan_campaign(raw, lines, "lockstep.yaml", None, runs, 40,
+                          [parse_sweep("limits.M2=0.8,1.2")])
+    assert len({p.lockstep_group for p in other.points}) == 2
