@@ -45,6 +45,9 @@ from companion.mission_model import Mission
 BACKENDS = ("local", "ray")
 CHUNK_MAX = 16
 LOCKSTEP_CHUNK_MAX = 256
+# a lockstep group with fewer runs is flown one by one: the engine's fixed cost per
+# step (a few hundred numpy calls) exceeds what one to three engagements cost alone
+LOCKSTEP_MIN_RUNS = 4
 Progress = Callable[[int], None]  # called with the number of runs just finished
 
 _CACHE: dict[str, tuple[Mission, object]] = {}
@@ -93,6 +96,7 @@ class Chunk:
     that differ only in the target's motion (one batch)."""
 
     parts: tuple[Part, ...]
+    lockstep: bool = False  # flown by the lockstep engine (else one by one)
 
     @property
     def counts(self) -> int:
@@ -157,7 +161,9 @@ def chunks(plan: CampaignPlan, chunk: int | None, workers: int,
     * points the lockstep engine flies: grouped by ``lockstep_group`` (the same
       mission but for the target's motion), every group's runs (a noise-free point's
       one engagement) cut into an even share per worker, at most
-      ``LOCKSTEP_CHUNK_MAX`` (the engine's cost per run falls with the batch).
+      ``LOCKSTEP_CHUNK_MAX`` (the engine's cost per run falls with the batch); a group
+      of fewer than ``LOCKSTEP_MIN_RUNS`` runs is flown one by one instead. Which
+      engine flies a run depends on the plan, never on the workers or the chunking.
 
     A task costs about a millisecond to hand over; a run, hundreds of them."""
     def locked(p: PointSpec) -> bool:
@@ -180,9 +186,12 @@ def chunks(plan: CampaignPlan, chunk: int | None, workers: int,
                 stop = min(start + step, plan.runs)
                 out.append(Chunk((Part(p, start, stop, stop - start),)))
     for rows in groups.values():
+        if len(rows) < LOCKSTEP_MIN_RUNS:
+            out += [Chunk((part,)) for part in _merged(rows)]
+            continue
         size = chunk or max(1, min(LOCKSTEP_CHUNK_MAX, math.ceil(len(rows) / max(workers, 1))))
         for begin in range(0, len(rows), size):
-            out.append(Chunk(_merged(rows[begin:begin + size])))
+            out.append(Chunk(_merged(rows[begin:begin + size]), lockstep=True))
     return out
 
 
@@ -249,7 +258,7 @@ def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None 
         if chunk is None:  # in this process a chunk costs nothing: report every run
             todo = chunks(plan, None, 1, lockstep, single_chunk=1)
         for c in todo:
-            collect.add(c, run_chunk(*_task(plan, c), lockstep))
+            collect.add(c, run_chunk(*_task(plan, c), c.lockstep))
             progress(c.counts)
         return collect.result("local", time.perf_counter() - t0)
     import multiprocessing as mp
@@ -257,7 +266,7 @@ def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None 
     ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     try:
-        pending = {pool.submit(run_chunk, *_task(plan, c), lockstep): c for c in todo}
+        pending = {pool.submit(run_chunk, *_task(plan, c), c.lockstep): c for c in todo}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
@@ -269,10 +278,10 @@ def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None 
     return collect.result("local", time.perf_counter() - t0)
 
 
-def _ray_results(plan: CampaignPlan, todo: list[Chunk], ray, lockstep: bool,
+def _ray_results(plan: CampaignPlan, todo: list[Chunk], ray,
                  ) -> Iterator[tuple[Chunk, tuple]]:
     remote = ray.remote(num_cpus=1, max_retries=1)(run_chunk)
-    pending = {remote.remote(*_task(plan, c), lockstep): c for c in todo}
+    pending = {remote.remote(*_task(plan, c), c.lockstep): c for c in todo}
     try:
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
@@ -317,7 +326,7 @@ def run_ray(plan: CampaignPlan, address: str | None = None, workers: int | None 
         todo = chunks(plan, chunk, cpus, lockstep)
         collect = _Collector(plan)
         t0 = time.perf_counter()
-        for c, outcomes in _ray_results(plan, todo, ray, lockstep):
+        for c, outcomes in _ray_results(plan, todo, ray):
             collect.add(c, outcomes)
             progress(c.counts)
         return collect.result("ray", time.perf_counter() - t0)

@@ -263,8 +263,7 @@ def test_noise_free_point_is_flown_once_and_is_seed_free():
     res = run_local(plan(5, "target.measurement.position_sigma=0,3", text=text), workers=1)
     assert res.flown == 1 + 5
     assert len({r[0] for r in res.runs[0]}) == 1 and len({r[0] for r in res.runs[1]}) == 5
-    # flown by the lockstep engine: the one-engagement result to round-off
-    assert res.runs[0][0][0].time_s == pytest.approx(a.time_s, abs=1e-9)
+    assert res.runs[0][0][0].time_s == a.time_s  # one engagement: flown one by one
 
 
 def test_key_paths():

@@ -286,7 +286,10 @@ def test_a_target_sweep_is_one_batch(noisy: bool) -> None:
             _same(a, b, "sweep")
     pool = run_local(plan, workers=2)  # two batches, the same runs bit for bit
     assert pool.runs == fast.runs
-    # a sweep of something else than the target's motion: one batch per point
+    # a sweep of something else than the target's motion: one batch per point, and a
+    # point of fewer than LOCKSTEP_MIN_RUNS runs is flown one by one
     other = plan_campaign(raw, lines, "lockstep.yaml", None, runs, 40,
                           [parse_sweep("limits.M2=0.8,1.2")])
     assert len({p.lockstep_group for p in other.points}) == 2
+    assert not any(c.lockstep for c in chunks(other, None, 1))
+    assert run_local(other, workers=1).engine["lockstep"] == 0
