@@ -62,6 +62,25 @@ def parallel_velocity(e: np.ndarray, v_G: np.ndarray, v_V: float | np.ndarray,
     return v, ok
 
 
+def _table1_speed(case: int, v_V_signed: float) -> tuple[float, float]:
+    """(|v_V|, v_V with the sign of Table 1's ``case``); ValueError for another case."""
+    if case not in (1, 2, 3, 4):
+        raise ValueError(f"Table 1 has cases 1-4, not {case!r}")
+    speed = abs(v_V_signed)
+    return speed, speed if case in (1, 2) else -speed
+
+
+def _table1_angles(case: int, jiao1, jiao2) -> tuple:
+    """``(eta_V, sigma_V)`` of Table 1's ``case`` (eqs 14-17) from eqs 21-22's angles
+    (floats or arrays)."""
+    return {
+        1: (jiao1, jiao2),
+        2: (np.pi - jiao1, np.pi + jiao2),
+        3: (jiao1, np.pi - jiao2),
+        4: (np.pi - jiao1, -jiao2),
+    }[case]
+
+
 def table1_velocity(
     case: int, e: np.ndarray, v_G: np.ndarray, v_V_signed: float
 ) -> tuple[np.ndarray, bool]:
@@ -85,10 +104,7 @@ def table1_velocity(
     Returns ``(v_cmd, feasible)``; an arcsin argument outside [-1, 1] is infeasible
     and falls back to pure pursuit.
     """
-    if case not in (1, 2, 3, 4):
-        raise ValueError(f"Table 1 has cases 1-4, not {case!r}")
-    speed = abs(v_V_signed)
-    v_V = speed if case in (1, 2) else -speed
+    speed, v_V = _table1_speed(case, v_V_signed)
     xi_L, vartheta_L = los_angles(e)
     M = M_IL(xi_L, vartheta_L)
     v_G_L = M @ v_G
@@ -102,12 +118,7 @@ def table1_velocity(
     if abs(arg2) > 1.0 + 1e-12:
         return speed * e, False
     jiao2 = np.arcsin(np.clip(arg2, -1.0, 1.0))
-    eta_V, sigma_V = {
-        1: (jiao1, jiao2),
-        2: (np.pi - jiao1, np.pi + jiao2),
-        3: (jiao1, np.pi - jiao2),
-        4: (np.pi - jiao1, -jiao2),
-    }[case]
+    eta_V, sigma_V = _table1_angles(case, jiao1, jiao2)
     v_L = v_V * direction(eta_V, sigma_V)
     return M.T @ v_L, True
 
@@ -120,10 +131,7 @@ def table1_velocity_batch(case: int, e: np.ndarray, v_G: np.ndarray, v_V_signed:
     one-engagement form is a per-step hot path written with Python floats. The
     rotations are written as sums over the three components, not batched matmuls, so
     a row's numbers do not depend on the batch it is in."""
-    if case not in (1, 2, 3, 4):
-        raise ValueError(f"Table 1 has cases 1-4, not {case!r}")
-    speed = abs(float(v_V_signed))
-    v_V = speed if case in (1, 2) else -speed
+    speed, v_V = _table1_speed(case, float(v_V_signed))
     xi_L, vartheta_L = los_angles(e)
     M = M_IL(xi_L, vartheta_L)  # (B, 3, 3)
     v_G_L = np.sum(M * v_G[:, None, :], axis=-1)
@@ -134,12 +142,7 @@ def table1_velocity_batch(case: int, e: np.ndarray, v_G: np.ndarray, v_V_signed:
         arg2 = norm(v_G) * np.cos(eta_G) * np.sin(sigma_G) / (v_V * np.cos(jiao1))
         jiao2 = np.arcsin(np.clip(arg2, -1.0, 1.0))
     ok = (np.abs(arg1) <= 1.0) & (speed != 0.0) & (np.abs(arg2) <= 1.0 + 1e-12)
-    eta_V, sigma_V = {
-        1: (jiao1, jiao2),
-        2: (np.pi - jiao1, np.pi + jiao2),
-        3: (jiao1, np.pi - jiao2),
-        4: (np.pi - jiao1, -jiao2),
-    }[case]
+    eta_V, sigma_V = _table1_angles(case, jiao1, jiao2)
     v_L = v_V * direction(eta_V, sigma_V)
     v_I = np.sum(M * v_L[:, :, None], axis=-2)  # M^T v_L
     return np.where(ok[:, None], v_I, speed * e), ok
