@@ -117,11 +117,14 @@ def run_chunk(points: tuple[PointSpec, ...], seeds: tuple[range, ...], lockstep:
         from companion.campaign_batch import fly_batch
 
         rows = [(i, seed) for i, part in enumerate(seeds) for seed in part]
-        for point, (mission, _) in zip(points, built, strict=True):
-            with _named(point, MissionInputError):  # a target that cannot be flown
-                target_path(mission)
-        batch = fly_batch(built[0][0], [seed for _, seed in rows],
-                          [built[i][0].target for i, _ in rows])
+        try:
+            batch = fly_batch(built[0][0], [seed for _, seed in rows],
+                              [built[i][0].target for i, _ in rows])
+        except MissionInputError:  # a target that cannot be flown: name its point
+            for point, (mission, _) in zip(points, built, strict=True):
+                with _named(point, MissionInputError):
+                    target_path(mission)
+            raise
         diverted = [n for n, o in enumerate(batch) if o is None]
         for n in diverted:
             i, seed = rows[n]

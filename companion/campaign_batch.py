@@ -47,7 +47,6 @@ from guidance.law import Engagement
 from guidance.limits import FlightBatch, apply_limits_batch
 from guidance.oracle import oracle_time_piecewise
 from sitl_harness.models.measurement import BLOCK, MeasurementModel, noise_block
-from sitl_harness.models.target import TargetTrajectory
 from sitl_harness.models.vehicle import VehicleDynamics, advance_batch
 
 
@@ -95,18 +94,18 @@ def fly_batch(mission: Mission, seeds: Sequence[int],
     if targets is not None and len(targets) != S:
         raise ValueError(f"{len(targets)} targets for {S} seeds")
     # each distinct target motion: its path, sensor and the rows that fly against it
-    motions: dict[int, tuple[TargetTrajectory, np.ndarray, MeasurementModel, list[int]]] = {}
+    motions: dict[int, tuple[np.ndarray, MeasurementModel, list[int]]] = {}
     row_motion = []
     for s in range(S):
         tg = mission.target if targets is None else targets[s]
         if id(tg) not in motions:
             row_mission = replace(mission, target=replace(tg, measurement=meas))
             K, traj, path = target_path(row_mission)
-            motions[id(tg)] = (traj, path, MeasurementModel(meas, traj), [])
-        motions[id(tg)][3].append(s)
+            motions[id(tg)] = (path, MeasurementModel(meas, traj), [])
+        motions[id(tg)][2].append(s)
         row_motion.append(id(tg))
-    groups = [(sensor, np.array(rows)) for _, _, sensor, rows in motions.values()]
-    p_G = np.stack([motions[m][1] for m in row_motion], axis=1)  # (K + 1, S, 3)
+    groups = [(sensor, np.array(rows)) for _, sensor, rows in motions.values()]
+    p_G = np.stack([motions[m][0] for m in row_motion], axis=1)  # (K + 1, S, 3)
     sensor = groups[0][0]  # the sample times and dropouts are every row's
     noise = _Noise(seeds)
     sp, sv = sensor.position_sigma_m, sensor.velocity_sigma_m_s
@@ -134,7 +133,7 @@ def fly_batch(mission: Mission, seeds: Sequence[int],
         dyns.append(VehicleDynamics(spec.limits, spec.dynamics.time_constant_s,
                                     spec.dynamics.max_accel_m_s2))
         starts = []
-        for _, path, _, rows in motions.values():
+        for path, _, rows in motions.values():
             state = initial_state(spec, path[0])  # heading toward this target's start
             starts += [(r, state) for r in rows]
             t_star = oracle_time_piecewise(path, Ts, spec.position_m, spec.limits.v_max_m_s,
