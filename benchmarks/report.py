@@ -624,32 +624,23 @@ def campaign(d: dict[str, Any], sec: Section) -> None:
           count(r.get("engagements")), f"**{f(r.get('engagements_per_min_per_core'), 1)}**",
           f(r.get("engagements_per_cpu_min"), 1), f(r.get("us_per_step"), 1),
           cell(r.get("diverted"))] for r in rows))
-    agree = d.get("lockstep_vs_single") or {}
-    if agree:
+    checks = (
+        ("lockstep_vs_single", "lockstep_speedup_per_cpu", "Lockstep against one by one"),
+        ("lockstep_vs_single_perfect", "lockstep_speedup_per_cpu_perfect",
+         "Perfect-measurement sweep, lockstep against one by one"),
+        ("lockstep_vs_single_example1", None, "The same check on the paper's Example 1 "
+         "with noise (Table 1 case 1, LOS shaping, a manoeuvring target)"))
+    for key, speedup, label in checks:
+        a = d.get(key) or {}
+        if not a:
+            continue
+        rate = (f" **{times(d.get(speedup))}** engagements per CPU-minute;"
+                if speedup else "")
         sec.summary += [
-            "", f"Lockstep against one by one: **{times(d.get('lockstep_speedup_per_cpu'))}** "
-            f"engagements per CPU-minute; on {count(agree.get('runs'))} runs of the same "
-            f"seeds {count(agree.get('same_outcome'))} equal outcomes "
-            f"({cell(agree.get('intercepted'))} intercepts); largest "
-            f"differences: intercept time {cell(agree.get('max_time_diff_s'))} s, miss "
-            f"distance {cell(agree.get('max_miss_diff_m'))} m."]
-    perf = d.get("lockstep_vs_single_perfect") or {}
-    if perf:
-        sec.summary += [
-            "", f"Perfect-measurement sweep, lockstep against one by one: "
-            f"**{times(d.get('lockstep_speedup_per_cpu_perfect'))}** engagements per "
-            f"CPU-minute; {count(perf.get('same_outcome'))} of {count(perf.get('runs'))} "
-            f"equal outcomes; largest miss-distance difference "
-            f"{cell(perf.get('max_miss_diff_m'))} m."]
-    ex1 = d.get("lockstep_vs_single_example1") or {}
-    if ex1:
-        sec.summary += [
-            "", f"The same check on the paper's Example 1 with noise (Table 1 case 1, LOS "
-            f"shaping, a manoeuvring target): {count(ex1.get('runs'))} runs, "
-            f"{cell(ex1.get('intercepted'))} intercepts, {count(ex1.get('same_outcome'))} "
-            f"equal outcomes; largest differences: intercept time "
-            f"{cell(ex1.get('max_time_diff_s'))} s, miss distance "
-            f"{cell(ex1.get('max_miss_diff_m'))} m."]
+            "", f"{label}:{rate} {count(a.get('runs'))} runs of the same seeds, "
+            f"{cell(a.get('intercepted'))} intercepts, {count(a.get('same_outcome'))} equal "
+            f"outcomes; largest differences: intercept time {cell(a.get('max_time_diff_s'))} "
+            f"s, miss distance {cell(a.get('max_miss_diff_m'))} m."]
     prof = d.get("profile_noisy") or d.get("profile_lockstep") or []
     if prof:
         sec.detail += table(["part of a lockstep chunk", "share"],
