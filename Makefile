@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench bench-quick bench-report lint fuzz clean
+.PHONY: demo test bench bench-quick bench-report lint docs fuzz clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -16,8 +16,9 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/parnav demo --out out
 
-# end-to-end tests mostly wait on real time, so four workers share the two cores
-test: $(STAMP)
+# lint and types, the documentation site, then every test; end-to-end tests (tests/e2e)
+# mostly wait on real time, so four workers share the two cores
+test: lint docs
 	$(PY) -m pytest -q -n 4
 
 # every benchmarks/*.py is a benchmark except these helpers (a new benchmark file is
@@ -53,6 +54,11 @@ fuzz: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
+
+# the documentation site (docs/, mkdocs.yml) into build/site; a broken link fails it
+docs: $(STAMP)
+	$(VENV)/bin/mkdocs build --strict --quiet --site-dir build/site
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -9,7 +9,7 @@ it ends in a hit). Two measurement models:
 
 * ``noisy``: 20 Hz measurements with 2 m / 1 m/s noise, so guidance flies on the IMM
   tracker; run i draws seed i (what a campaign is for). Flown by the lockstep engine
-  (``companion.campaign_batch``, the campaign's default for such a point) and, as the
+  (``companion.campaign.lockstep``, the campaign's default for such a point) and, as the
   same-run baseline, one by one (``--no-lockstep``) on the first seeds, whose outcomes
   are compared run by run.
 * ``perfect``: the mission's default exact measurement (pass-through estimator). The
@@ -47,9 +47,9 @@ if str(HERE) not in sys.path:
 
 from machine import machine_info  # noqa: E402
 
-from companion.campaign import parse_sweep, plan_campaign, plan_from_file  # noqa: E402
-from companion.campaign_backends import default_workers, run_local  # noqa: E402
-from companion.mission import parse_raw_text  # noqa: E402
+from companion.campaign.backends import default_workers, run_local  # noqa: E402
+from companion.campaign.plan import parse_sweep, plan_campaign, plan_from_file  # noqa: E402
+from companion.mission.loader import parse_raw_text  # noqa: E402
 
 RESULTS = HERE / "results"
 GOAL = 1000.0  # engagements per minute per core
@@ -141,7 +141,7 @@ def _agreement(a: dict, b: dict) -> dict:
 def _profile(n: int = 256) -> list[dict]:
     """Where the lockstep engine spends its time on one chunk of ``n`` noisy seeds
     (cProfile, cumulative, top-level parts)."""
-    from companion.campaign_batch import fly_batch
+    from companion.campaign.lockstep import fly_batch
 
     plan = _plan("noisy", 1)
     mission = plan.points[0].mission()

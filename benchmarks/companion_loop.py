@@ -37,8 +37,8 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from companion.daemon import RunConfig, run_companion  # noqa: E402
-from companion.mission import parse_mission_text  # noqa: E402
+from companion.daemon.run import RunConfig, run_companion  # noqa: E402
+from companion.mission.loader import parse_mission_text  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 MISSION = """

@@ -8,11 +8,11 @@ flies a representative subset of the guidance suite's engagements
 (``benchmarks/guidance_suite.py``, imported, not copied: 6 bases, each with and
 without rate limits) and the paper's Example 1 case 1
 (``config/missions/paper/example1_case1.yaml``, Ts = 0.1 s) with
-:func:`companion.offline.simulate`:
+:func:`companion.sim.offline.simulate`:
 
 * **Guidance**: parallel navigation fed the raw measurement (``estimator="raw"``) and
   the IMM (``"imm"``), the predictive option (``guidance.predictive: true``, IMM) and
-  PPN fed the IMM: intercept rate and t / t* (t* = the oracle of guidance-math §7)
+  PPN fed the IMM: intercept rate and t / t* (t* = the oracle of docs/spec/guidance-math.md §7)
   over intercepted runs, median and 90th percentile.
 * **Estimation quality**, from the recorded steps of parallel navigation fed raw, CV
   (an extra run, ``"cv"``) and IMM: each ``NavStep.target`` (the estimate guidance used
@@ -66,10 +66,11 @@ for _p in (str(HERE), str(ROOT)):
 from guidance_suite import build_engagements  # noqa: E402
 from machine import machine_info  # noqa: E402
 
-from companion.mission import parse_mission_text  # noqa: E402
-from companion.nav_step import nav_params  # noqa: E402
-from companion.navigator import Navigator, make_estimator  # noqa: E402
-from companion.offline import simulate, target_trajectory  # noqa: E402
+from companion.mission.loader import parse_mission_text  # noqa: E402
+from companion.navigation.navigator import Navigator, make_estimator  # noqa: E402
+from companion.navigation.scenario import target_trajectory  # noqa: E402
+from companion.navigation.step import nav_params  # noqa: E402
+from companion.sim.offline import simulate  # noqa: E402
 from guidance.oracle import oracle_time_piecewise  # noqa: E402
 from sitl_harness.models.measurement import MeasurementModel  # noqa: E402
 

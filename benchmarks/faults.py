@@ -54,8 +54,8 @@ DROPOUTS_S = (1.0, 5.0, 10.0)
 
 def fly(task: dict[str, Any]) -> dict[str, Any]:
     """One engagement (in a worker process)."""
-    from companion.mission import load_mission
-    from companion.run_commands import demo_engagement
+    from companion.cli.run import demo_engagement
+    from companion.mission.loader import load_mission
     from sitl_harness.faults import FaultConfig
 
     mission = load_mission(MISSIONS / task["mission"])

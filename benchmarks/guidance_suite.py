@@ -7,10 +7,10 @@ The engagements are generated deterministically below (no randomness): straight
 push-over manoeuvres; target-to-vehicle speed ratios from 0.2 to 0.9; head-on,
 tail-chase and crossing geometries; each once without rate limits and once with
 M1 = M2 = 0.5 rad/s. Every engagement is written as a mission dict, dumped to YAML and
-parsed by :func:`companion.mission.parse_mission_text`, so it goes through the same
+parsed by :func:`companion.mission.loader.parse_mission_text`, so it goes through the same
 validation as a mission file. Each law (parallel, ppn, apn, pure_pursuit) is flown
-with :func:`companion.offline.simulate`; intercept times are reported as ratios to
-the oracle of guidance-math §7 (a lower bound for any vehicle of the same speed).
+with :func:`companion.sim.offline.simulate`; intercept times are reported as ratios to
+the oracle of docs/spec/guidance-math.md §7 (a lower bound for any vehicle of the same speed).
 
 Outputs: a Markdown report on stdout, ``benchmarks/results/guidance.json`` (per
 engagement and law, aggregates, step timings, machine info) and
@@ -40,9 +40,9 @@ if str(ROOT) not in sys.path:  # allow running without the editable install
 
 from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 
-from companion.mission import parse_mission_text  # noqa: E402
-from companion.nav_step import nav_params, nav_step  # noqa: E402
-from companion.offline import simulate  # noqa: E402
+from companion.mission.loader import parse_mission_text  # noqa: E402
+from companion.navigation.step import nav_params, nav_step  # noqa: E402
+from companion.sim.offline import simulate  # noqa: E402
 from estimation.target_estimate import TargetEstimate  # noqa: E402
 from sitl_harness.models.vehicle import VehicleState  # noqa: E402
 
@@ -297,7 +297,7 @@ def render(report: dict[str, Any]) -> str:
         f"{report['n_engagements']} engagements x {len(LAWS)} laws; v_V = {V_VEHICLE:g} m/s, "
         f"T_s = {SAMPLE_TIME:g} s, R = {CAPTURE_RADIUS:g} m, max_time = {MAX_TIME:g} s, "
         f"limits M1 = M2 = {RATE_LIMIT:g} rad/s where limited; N = {N_NAV:g}. "
-        f"Ratios t/t* are over intercepted runs (t* = oracle, guidance-math §7).")
+        f"Ratios t/t* are over intercepted runs (t* = oracle, docs/spec/guidance-math.md §7).")
     lines.append("")
     lines.append(f"Machine: {m['platform']}, Python {m['python']}, numpy {m['numpy']}, "
                  f"{m['cpu_count']} CPUs, {m['date']}. Suite wall time "

@@ -1,4 +1,4 @@
-"""Obstacle-map benchmark: the step guard of guidance-math §13 vs the number of cells.
+"""Obstacle-map benchmark: the step guard of docs/spec/guidance-math.md §13 vs the number of cells.
 
 Run with ``.venv/bin/python benchmarks/obstacles.py`` (about 2-3 minutes on 2 cores;
 ``--quick`` for a smoke run).
@@ -239,8 +239,8 @@ N_RANDOM_FIELDS = 20
 def _fly(mission: Any) -> dict[str, Any]:
     """One offline engagement with the guard: figures plus guard time per step."""
     import obstacles.avoidance as avoidance
-    from companion.offline import simulate
-    from companion.world import occupancy_for
+    from companion.navigation.world import occupancy_for
+    from companion.sim.offline import simulate
 
     occ = occupancy_for(mission)
     times: list[float] = []
@@ -271,7 +271,7 @@ def _random_field_mission(seed: int) -> Any:
     """Random spheres between vehicle and target (as the property test draws them)."""
     import yaml
 
-    from companion.mission import parse_mission_text
+    from companion.mission.loader import parse_mission_text
 
     rng = np.random.default_rng(seed)
     obstacles = []
@@ -295,7 +295,7 @@ def mission_figures(report: dict[str, Any]) -> dict[str, Any] | None:
     """The shipped obstacle missions and random sphere fields flown offline with the
     guard: intercept, time / oracle (the oracle ignores obstacles), collisions, minimum
     clearance (body surface to the nearest occupied cell), guard cost per step."""
-    from companion.mission import load_mission
+    from companion.mission.loader import load_mission
 
     missions = ROOT / "config" / "missions"
     rows = {}

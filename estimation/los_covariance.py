@@ -1,13 +1,13 @@
 """Uncertainty of the LOS angles from position uncertainty (paper §5.2, eqs 39-48).
 
 With ``d = p_G - p_V`` (target minus vehicle, inertial ENU, m), ``h = hypot(d_x, d_y)``
-and ``rho^2 = h^2 + d_z^2``, the LOS pitch and yaw are (guidance-math §1)::
+and ``rho^2 = h^2 + d_z^2``, the LOS pitch and yaw are (docs/spec/guidance-math.md §1)::
 
     xi_L       = atan2(d_z, h)        (eq 39)
     vartheta_L = atan2(d_y, d_x)      (eq 44, corrected)
 
 and to first order their joint covariance is ``C_LOS = G C6 G^T`` with ``C6`` the 6x6
-covariance of ``[p_G; p_V]`` and (guidance-math §9)::
+covariance of ``[p_G; p_V]`` and (docs/spec/guidance-math.md §9)::
 
     grad_d xi       = [-d_x d_z/(rho^2 h), -d_y d_z/(rho^2 h), h/rho^2]
     grad_d vartheta = [-d_y/h^2, d_x/h^2, 0]
@@ -256,7 +256,8 @@ def grad_f1(d: np.ndarray) -> np.ndarray:
 
 
 def f2(d: np.ndarray) -> np.ndarray:
-    """``f2 = tan vartheta_L = d_y / d_x``: eq 44 **corrected** (guidance-math §9, §10).
+    """``f2 = tan vartheta_L = d_y / d_x``: eq 44 **corrected** (docs/spec/guidance-math.md §9,
+    §10).
 
     ``atan(f2)`` is the yaw only for ``d_x > 0``; the quadrant is lost and ``d_x = 0``
     is singular, which is why :func:`grad_vartheta` uses ``atan2``.
@@ -275,7 +276,7 @@ def grad_f2(d: np.ndarray) -> np.ndarray:
 def paper_f2(d: np.ndarray) -> np.ndarray:
     """Eq 44 **as printed**, ``(y_G - y_V)/(z_G - z_V) = d_y / d_z``, for comparison only.
 
-    This is not the tangent of the yaw (guidance-math §10: Example 5 gives 40.96 deg
+    This is not the tangent of the yaw (docs/spec/guidance-math.md §10: Example 5 gives 40.96 deg
     instead of 48.16 deg); use :func:`f2`.
     """
     d = _vec3(d)

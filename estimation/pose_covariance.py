@@ -9,7 +9,7 @@ accumulate first (eq 31), ``eta' = eta + dalpha`` and ``varpi' = varpi + dbeta``
 the step is taken along the *new* direction ``d(eta', varpi')`` of
 ``guidance.frames.direction`` (eqs 1-2).
 
-This module follows the corrected math of guidance-math §9, which departs from the
+This module follows the corrected math of docs/spec/guidance-math.md §9, which departs from the
 paper as printed:
 
 * **Eq 32.** The printed z row is ``dl sin(varpi')``; eq 2 and the ENU frame require
@@ -68,7 +68,7 @@ def _new_angle_trig(X: np.ndarray, dZ: np.ndarray):
 
 
 def increment(X: np.ndarray, dZ: np.ndarray) -> np.ndarray:
-    """Pose change ``dX`` of one odometry step, eq 32 corrected (guidance-math §9).
+    """Pose change ``dX`` of one odometry step, eq 32 corrected (docs/spec/guidance-math.md §9).
 
     ``dX = [dl c(eta') c(varpi'), dl c(eta') s(varpi'), dl s(eta'), dalpha, dbeta]``,
     i.e. ``dl * d(eta', varpi')`` in position. The paper prints ``dl sin(varpi')`` in the
@@ -92,7 +92,7 @@ def increment(X: np.ndarray, dZ: np.ndarray) -> np.ndarray:
 
 
 def jacobians(X: np.ndarray, dZ: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``F = dX_new/dX_old`` (5x5) and ``J = dX_new/d dZ`` (5x3), guidance-math §9.
+    """``F = dX_new/dX_old`` (5x5) and ``J = dX_new/d dZ`` (5x3), docs/spec/guidance-math.md §9.
 
     With ``X_new = X + increment(X, dZ)`` (eqs 32-33 corrected)::
 
@@ -152,7 +152,7 @@ def propagate(
     """One odometry step of the pose mean and covariance (eqs 33 and 38, corrected).
 
     ``X_new = X + increment(X, dZ)`` (eq 33 with the corrected eq 32) and
-    ``C_new = F C F^T + J Q J^T`` with ``F, J = jacobians(X, dZ)`` (guidance-math §9).
+    ``C_new = F C F^T + J Q J^T`` with ``F, J = jacobians(X, dZ)`` (docs/spec/guidance-math.md §9).
     This is first-order (EKF-style) propagation: it assumes the increment error is
     zero-mean with covariance ``Q`` and independent of the pose error. The result is
     symmetrised to remove round-off asymmetry.
@@ -173,7 +173,7 @@ def propagate(
     C = _check_cov(C, 5, "C")
     Q = _check_cov(Q, 3, "Q")
     F, J = jacobians(X, dZ)
-    # C_new = F C F^T + J Q J^T   (guidance-math §9; replaces eq 38)
+    # C_new = F C F^T + J Q J^T   (docs/spec/guidance-math.md §9; replaces eq 38)
     C_new = F @ C @ np.swapaxes(F, -1, -2) + J @ Q @ np.swapaxes(J, -1, -2)
     return X + increment(X, dZ), _symmetrise(C_new)
 
@@ -218,7 +218,8 @@ def paper_jacobian(X: np.ndarray) -> np.ndarray:
 def paper_propagate(
     X: np.ndarray, C: np.ndarray, dZ: np.ndarray, Q: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's printed propagation, as the "paper-style" baseline of guidance-math §9.
+    """The paper's printed propagation, as the "paper-style" baseline of docs/spec/guidance-math.md
+    §9.
 
     Mean by eq 37, ``X_new = X + J36 dZ`` (:func:`paper_jacobian`). The printed
     covariance update, eq 38 ``C + J^T C J``, cannot be evaluated (``J^T C J`` is 3x3,

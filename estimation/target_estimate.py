@@ -1,6 +1,6 @@
 """The target estimate handed to guidance, and the estimator for perfect measurements.
 
-Guidance never differences raw positions (guidance-math §12): it reads a
+Guidance never differences raw positions (docs/spec/guidance-math.md §12): it reads a
 :class:`TargetEstimate`. With the mission's default ``measurement`` (perfect: every
 step, no noise) the simulator measures the target's true position and the velocity
 it holds over the step; :class:`PerfectMeasurementEstimator` passes them through and

@@ -1,6 +1,6 @@
 """Target tracker: filterpy Kalman filters (CV, CA) and an IMM over them.
 
-Parallel navigation copies whatever target velocity it is given (guidance-math §8,
+Parallel navigation copies whatever target velocity it is given (docs/spec/guidance-math.md §8,
 §12), so guidance reads a filtered, predicted velocity with covariance from here,
 never differenced positions. ENU frame (z up), SI units, time in seconds.
 
@@ -821,7 +821,7 @@ class TargetTracker:
 
     def flight_angles(self, t_s: float | None = None) -> tuple[float, float, np.ndarray]:
         """Flight-path angle ``mu`` and heading ``varpi`` [rad] of the estimated velocity
-        (guidance-math §1: ``v = |v| d(mu, varpi)``) and their 2x2 covariance
+        (docs/spec/guidance-math.md §1: ``v = |v| d(mu, varpi)``) and their 2x2 covariance
         ``C_angles`` by first-order propagation of the 3x3 velocity covariance::
 
             h = hypot(v_x, v_y), s^2 = |v|^2

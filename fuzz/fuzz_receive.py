@@ -19,9 +19,9 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 with atheris.instrument_imports(include=["companion", "sitl_harness"]):
-    from companion.events import TargetMeasured
-    from companion.protocol import MavlinkSession
-    from companion.target_link import TargetSession
+    from companion.mavlink.events import TargetMeasured
+    from companion.mavlink.session import MavlinkSession
+    from companion.mavlink.target_session import TargetSession
     from sitl_harness.autopilot import AutopilotConfig, SimulatedAutopilot
     from sitl_harness.models.vehicle import VehicleState
 

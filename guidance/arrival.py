@@ -2,7 +2,7 @@
 
 The paper's Theorem 3.2 claims that parallel navigation makes the vehicles of Example 2
 arrive together; it proves only that every range decreases, and Example 2 arrives at
-about 38, 50 and 90 s (guidance-math §8, errata). This module adds what the theorem
+about 38, 50 and 90 s (docs/spec/guidance-math.md §8, errata). This module adds what the theorem
 promised, as a separate layer: the mission option ``arrival: synchronous``.
 
 Each vehicle keeps its own law and its commanded approach angles; only its commanded
@@ -205,7 +205,7 @@ class MeanMotion:
 
     The time to go is a prediction over the whole remaining engagement, so it uses the
     target's mean motion, not its instantaneous velocity: a target that dithers (the
-    paper's Examples 1-3 at small T_s, guidance-math §8) moves 11 m/s in a new
+    paper's Examples 1-3 at small T_s, docs/spec/guidance-math.md §8) moves 11 m/s in a new
     direction every step but hardly drifts, and the instantaneous velocity makes every
     vehicle's predicted arrival jump by minutes from one step to the next. The law
     itself still sees the estimate it always did."""

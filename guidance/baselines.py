@@ -1,4 +1,4 @@
-"""Baseline laws of guidance-math §7, with the same interface as parallel navigation.
+"""Baseline laws of docs/spec/guidance-math.md §7, with the same interface as parallel navigation.
 
 All fly at the commanded constant speed and use the LOS rate vector
 ``Omega = r x (v_G - v_V) / rho^2`` and the closing speed ``V_c = -rho_dot``.

@@ -1,6 +1,6 @@
 """Frames, directions and line-of-sight (LOS) geometry.
 
-The guidance core works in the paper's inertial frame I: ENU, z up (guidance-math §1).
+The guidance core works in the paper's inertial frame I: ENU, z up (docs/spec/guidance-math.md §1).
 MAVLink local frames are NED; :func:`enu_to_ned` / :func:`ned_to_enu` are the only
 place where the two meet. Every function accepts arrays whose last axis has length 3
 and broadcasts over leading axes, so a batch of engagements goes through in one call.
@@ -29,7 +29,7 @@ def ned_to_enu(v: np.ndarray) -> np.ndarray:
 
 
 def direction(elevation_rad: np.ndarray | float, azimuth_rad: np.ndarray | float) -> np.ndarray:
-    """``d(a, b) = (cos a cos b, cos a sin b, sin a)`` (guidance-math §1, eqs 1-2)."""
+    """``d(a, b) = (cos a cos b, cos a sin b, sin a)`` (docs/spec/guidance-math.md §1, eqs 1-2)."""
     if isinstance(elevation_rad, float | int) and isinstance(azimuth_rad, float | int):
         ca = math.cos(elevation_rad)  # scalar fast path: the per-step hot loop
         return np.array([ca * math.cos(azimuth_rad), ca * math.sin(azimuth_rad),
@@ -73,7 +73,7 @@ def M_IL(xi_L: np.ndarray | float, vartheta_L: np.ndarray | float) -> np.ndarray
 
     ``e1 = d(xi_L, vartheta_L)`` (along the LOS), ``e2 = (-sin th, cos th, 0)``,
     ``e3 = (-sin xi cos th, -sin xi sin th, cos xi)``; ``v^L = M_IL v^I`` and
-    ``M_IL^-1 = M_IL^T`` (guidance-math §1).
+    ``M_IL^-1 = M_IL^T`` (docs/spec/guidance-math.md §1).
     """
     if isinstance(xi_L, float | int) and isinstance(vartheta_L, float | int):
         cx, sx = math.cos(xi_L), math.sin(xi_L)

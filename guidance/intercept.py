@@ -1,4 +1,4 @@
-"""Capture detection within a step, continuous in time (guidance-math §4).
+"""Capture detection within a step, continuous in time (docs/spec/guidance-math.md §4).
 
 Over one step both bodies move on straight segments, so the relative position is
 ``r(s) = r0 + s w`` for ``s`` in [0, Ts]. Capture is the first ``s`` with

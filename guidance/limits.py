@@ -1,4 +1,4 @@
-"""Constraint (3): speed bounds and the M1 / M2 angle-rate bounds (guidance-math §6).
+"""Constraint (3): speed bounds and the M1 / M2 angle-rate bounds (docs/spec/guidance-math.md §6).
 
 :func:`apply_limits` takes the flown state ``(v, mu, varpi)`` and a commanded velocity
 vector and returns the velocity the vehicle can actually fly next step:

@@ -1,4 +1,4 @@
-"""The time-optimal lower bound on intercept time (guidance-math §7).
+"""The time-optimal lower bound on intercept time (docs/spec/guidance-math.md §7).
 
 ``t* = min{t >= 0 : |p_G(t) - p_V0| <= v_max t + R}``: no vehicle of speed <= v_max
 can reach the capture sphere earlier, whatever its law, turn rates or obstacles.

@@ -1,4 +1,4 @@
-"""Parallel navigation (keep the LOS direction constant), guidance-math §3-§5.
+"""Parallel navigation (keep the LOS direction constant), docs/spec/guidance-math.md §3-§5.
 
 Three layers, each tested against the others:
 
@@ -10,7 +10,7 @@ Three layers, each tested against the others:
   approach angles ``los_pitch`` / ``los_yaw`` (§5), expressed as a change of the target
   velocity that the law copies, so it composes with either form.
 
-Departures from the paper (all from ``guidance-math.md``):
+Departures from the paper (all from ``docs/spec/guidance-math.md``):
 eq 4 / 7 use LOS-frame angles (eta, sigma), not inertial (mu, varpi); ``M_IL`` comes
 from the measured LOS every step (eq 20 leaves it unspecified; fixed angles miss by
 84.5 m); speeds in cases 3-4 are negative only in the algebra, the physical velocity

@@ -2,7 +2,7 @@
 
 The paper proposes the next position from the guidance velocity and, when it falls in
 an occupied cell, moves to the nearest empty cell instead, resuming parallel
-navigation once the obstacle is passed. guidance-math §13 corrects two things, and so
+navigation once the obstacle is passed. docs/spec/guidance-math.md §13 corrects two things, and so
 does this module (deliberate departures from the paper):
 
 * **Swept volume, not the end cell.** A step is checked as the vehicle's sphere
@@ -181,7 +181,7 @@ class Guard:
         """Above the workspace's floor (``map.bounds`` z min, the ground): a vehicle
         above it never goes below it, where the map knows nothing (a wall standing on
         the ground is not to be passed underneath). The other faces are open: the
-        map is blank beyond them, as the mission-format default bounds intend."""
+        map is blank beyond them, as the docs/spec/mission-format.md default bounds intend."""
         return bool(p_m[2] >= self._floor_m)
 
     def ahead_s(self, limits: RateLimits) -> float:

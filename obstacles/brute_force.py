@@ -1,6 +1,6 @@
 """Reference answers by brute force over every cell, plain numpy, exact (§4.2, eq 27).
 
-The obstacle step of guidance-math §13 must never send a step whose swept volume (the
+The obstacle step of docs/spec/guidance-math.md §13 must never send a step whose swept volume (the
 vehicle's sphere of radius ``r`` moved along the segment ``p0 -> p1``: a capsule)
 touches an occupied cell. The capsule touches a closed box ``B`` iff
 ``dist(segment, B) <= r``. Along the segment ``x(t) = p0 + t d``, ``t`` in [0, 1],

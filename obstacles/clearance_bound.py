@@ -1,6 +1,6 @@
 """A cheap, never-optimistic lower bound on clearance: the fast path of the step check.
 
-Most guidance steps (§4.2, eq 27; guidance-math §13) are nowhere near an obstacle, and
+Most guidance steps (§4.2, eq 27; docs/spec/guidance-math.md §13) are nowhere near an obstacle, and
 calling FCL from Python costs several microseconds before it does any work. This grid
 answers "certainly free" for those steps in about a microsecond, and "don't know" for
 the rest, which then go to the exact check. It can only be wrong on the safe side.

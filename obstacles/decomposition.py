@@ -1,6 +1,6 @@
 """Cell decomposition of the workspace: an adaptive octree on OctoMap's grid (§4.2, eq 27).
 
-The paper's obstacle step (§4.2, eq 27; guidance-math §13) asks whether a proposed
+The paper's obstacle step (§4.2, eq 27; docs/spec/guidance-math.md §13) asks whether a proposed
 position lies in an *occupied cell* and where the nearest *empty cell* is. This module
 cuts the workspace into non-overlapping axis-aligned cells whose union is exactly the
 workspace: cells of edge ``resolution_m`` at obstacle boundaries, merged into big cells
@@ -10,7 +10,7 @@ Grid and workspace. Cells live on OctoMap's key grid: key ``k`` (0..65535 per ax
 covers ``[(k - 32768) r, (k - 32767) r)`` with ``r = resolution_m``, and a node of level
 ``L`` (0 = finest, 16 = OctoMap's root) covers ``2**L`` keys starting at a multiple of
 ``2**L``. The workspace ``bounds_m`` (default: the box around all obstacles and file
-voxels + 50 m, as mission-format says) is snapped *outward* to multiples of ``r``, so
+voxels + 50 m, as docs/spec/mission-format.md says) is snapped *outward* to multiples of ``r``, so
 every fine cell is a whole OctoMap voxel; :attr:`CellDecomposition.bounds_m` is the
 snapped box and "exactly the workspace" refers to it. It must fit OctoMap's key range
 (``|x| < 32768 r``).
@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from obstacles.octomap_read import read_bt_occupied
 from obstacles.primitives import (
     Primitive,
     pack,
@@ -62,7 +63,7 @@ from obstacles.primitives import (
 KEY_ORIGIN = 32768  # OctoMap's tree_max_val: key of the voxel starting at 0
 TREE_DEPTH = 16  # OctoMap's fixed depth
 MAX_LEAF_LEVEL = TREE_DEPTH - 1  # the root is always an inner node in a .bt file
-DEFAULT_PADDING_M = 50.0  # mission-format: default bounds = objects + 50 m
+DEFAULT_PADDING_M = 50.0  # docs/spec/mission-format.md: default bounds = objects + 50 m
 TOL_M = 1e-9  # widening of the closed cell / obstacle test (only makes cells occupied)
 _OFFSETS = np.array([[(i >> 0) & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)],
                     dtype=np.int64)  # OctoMap child index: x = bit 0, y = bit 1, z = bit 2
@@ -237,7 +238,7 @@ def snap_bounds_keys(bounds_m: Any, resolution_m: float) -> tuple[np.ndarray, np
 
 def default_bounds_m(shapes: list[Primitive], extra_boxes_m: np.ndarray | None = None,
                      padding_m: float = DEFAULT_PADDING_M) -> np.ndarray:
-    """Box around all obstacles (and file voxels) + ``padding_m`` (mission-format)."""
+    """Box around all obstacles (and file voxels) + ``padding_m`` (docs/spec/mission-format.md)."""
     boxes = [s.aabb_m for s in shapes]
     if extra_boxes_m is not None and len(extra_boxes_m):
         boxes.append(np.stack([extra_boxes_m[:, 0].min(0), extra_boxes_m[:, 1].max(0)]))
@@ -268,8 +269,6 @@ def decompose(obstacles: Iterable[Any] = (), resolution_m: float = 1.0,
     vox = np.zeros((0, 2, 3)) if voxel_boxes_m is None else np.asarray(voxel_boxes_m, float)
     vox = vox.reshape(-1, 2, 3)
     if bt_file is not None:
-        from obstacles.octomap_file import read_bt_occupied
-
         vox = np.concatenate([vox, read_bt_occupied(bt_file).boxes_m])
     if bounds_m is None:
         bounds_m = default_bounds_m(shapes, vox)

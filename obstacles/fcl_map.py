@@ -1,6 +1,6 @@
 """The occupied-cell map backed by python-fcl: the swept-step check of §4.2 / eq 27.
 
-guidance-math §13: a step is checked by its *swept volume*, the vehicle's sphere (body
+docs/spec/guidance-math.md §13: a step is checked by its *swept volume*, the vehicle's sphere (body
 radius + safety margin) moved along the step's segment, i.e. a capsule, never by its
 end point alone (a fast vehicle would tunnel through a thin wall). Here the capsule is
 an ``fcl.Capsule`` (FCL's capsule runs along its local z) rotated onto the segment by

@@ -1,6 +1,6 @@
 """What the obstacle step needs from a map (§4.2, eq 27), and the factory that builds one.
 
-:class:`OccupancyMap` is the protocol the companion's obstacle step (guidance-math §13)
+:class:`OccupancyMap` is the protocol the companion's obstacle step (docs/spec/guidance-math.md §13)
 programs against: is a proposed step's swept volume free (:meth:`sweep_hits`), how far
 is the nearest occupied cell (:meth:`clearance_m`, for ``map.detection_range``), and
 where is the nearest empty cell (:meth:`nearest_free_cell`). All points are ENU metres.

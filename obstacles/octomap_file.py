@@ -12,7 +12,8 @@ key, level descending). Only occupied cells are written; the rest of the tree is
 unknown, which both OctoMap and FCL treat as not occupied. ``res`` is written with
 full precision (``repr``). An empty map has ``size 0`` and no data.
 
-Reading (:func:`read_bt_occupied`): OctoMap's own reader (``octomap.OcTree.readBinary``)
+Reading (:func:`read_bt_occupied`, in :mod:`obstacles.octomap_read`): OctoMap's own reader
+(``octomap.OcTree.readBinary``)
 and leaf iterator; a leaf counts when ``isNodeOccupied`` (log-odds at or above the
 file's occupancy threshold). Each occupied leaf (of any depth) becomes a box
 ``center -+ size / 2`` (OctoMap's coordinates are single precision, so the box is
@@ -31,14 +32,17 @@ from __future__ import annotations
 
 import os
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from obstacles.decomposition import TREE_DEPTH, CellDecomposition, pack_keys
+from obstacles.octomap_read import BT_HEADER, BtOccupancy, read_bt_occupied
 
-BT_HEADER = b"# Octomap OcTree binary file"
+# the reader lives in obstacles.octomap_read (decomposition needs it, without the writer)
+__all__ = ["BT_HEADER", "BtOccupancy", "bt_bytes", "bt_data", "fcl_octree_data",
+           "read_bt_occupied", "to_octomap", "write_bt"]
+
 
 
 def _spread_bits(v: np.ndarray) -> np.ndarray:
@@ -134,42 +138,3 @@ def to_octomap(decomp: CellDecomposition):  # -> octomap.OcTree
         return tree
     finally:
         os.unlink(name)
-
-
-@dataclass(frozen=True)
-class BtOccupancy:
-    """Occupied leaves of a ``.bt`` file: (K, 2, 3) boxes and the file's resolution."""
-
-    resolution_m: float
-    boxes_m: np.ndarray
-    depths: np.ndarray  # (K,) OctoMap depth of each leaf (16 = finest)
-
-
-def read_bt_occupied(path: str | Path) -> BtOccupancy:
-    """Occupied leaves of an OctoMap binary file (``map.file``)."""
-    import octomap
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"map file not found: {path}")
-    with path.open("rb") as f:
-        if not f.readline().startswith(BT_HEADER):
-            raise ValueError(f"{path} is not an OctoMap binary (.bt) file")
-    tree = octomap.OcTree(0.1)
-    if not tree.readBinary(str(path).encode()):
-        raise ValueError(f"OctoMap could not read {path}")
-    res = float(tree.getResolution())
-    centers, sizes, depths = [], [], []
-    if tree.size() > 0:
-        for it in tree.begin_leafs():
-            if tree.isNodeOccupied(it):
-                centers.append(it.getCoordinate())
-                sizes.append(it.getSize())
-                depths.append(it.getDepth())
-    # OctoMap reports single-precision coordinates: recover the exact grid indices
-    c = np.array(centers, float).reshape(-1, 3)
-    n = np.rint(np.array(sizes, float) / res).astype(np.int64).reshape(-1, 1)
-    i = np.rint(c / res - 0.5 * n).astype(np.int64)
-    boxes = np.stack([i * res, (i + n) * res], axis=1)
-    return BtOccupancy(res, boxes, np.array(depths, np.int64))
-

@@ -1,6 +1,6 @@
-"""Obstacle shapes of a mission (mission-format ``obstacles:``), ENU metres, z up.
+"""Obstacle shapes of a mission (docs/spec/mission-format.md ``obstacles:``), ENU metres, z up.
 
-The three closed solids the paper's §4.2 obstacle step (eq 27, guidance-math §13)
+The three closed solids the paper's §4.2 obstacle step (eq 27, docs/spec/guidance-math.md §13)
 has to keep the vehicle out of:
 
 - :class:`Sphere` ``(center_m, radius_m)``;

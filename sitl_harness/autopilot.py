@@ -1,12 +1,12 @@
 """A sans-I/O simulated autopilot (PX4 or ArduPilot Copter flavour) for the SITL harness.
 
-No sockets and no clock, like aioquic's ``QuicConnection`` (style-anchors §1): decoded
+No sockets and no clock, like aioquic's ``QuicConnection`` (docs/spec/style-anchors.md §1): decoded
 pymavlink messages enter through :meth:`SimulatedAutopilot.receive` with the time they
 arrived, :meth:`SimulatedAutopilot.tick` advances the vehicle model to a given time in
 fixed physics steps and returns the pymavlink messages to send. The asyncio shell in
 ``sitl_harness.server`` packs them, applies link faults and owns the sockets.
 
-What it does follows ``shared/spec/mavlink-notes.md`` ("notes" below):
+What it does follows ``docs/spec/mavlink-notes.md`` ("notes" below):
 
 - identity and heartbeat (notes "Identities", "Heartbeat"): system 1, component 1,
   type 2 (quadrotor), autopilot 12 (PX4) or 3 (ArduPilot); ``base_mode`` carries

@@ -10,7 +10,7 @@ connects exactly as to a single-vehicle harness. What they share:
 * **the peers**: each vehicle's GLOBAL_POSITION_INT is forwarded, under its own system
   id, on every *other* harness's target wire, with that link's faults and signing, as
   a MAVLink router (or a ground station relaying a swarm) would. A companion flying
-  ``arrival: synchronous`` plans with them (:mod:`companion.daemon`).
+  ``arrival: synchronous`` plans with them (:mod:`companion.daemon.run`).
 
 One loop ticks all harnesses at ``tick_hz``.
 """

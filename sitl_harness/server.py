@@ -1,4 +1,4 @@
-"""The asyncio shell of the SITL harness (``parnav sitl``, ``shared/spec/cli.md``).
+"""The asyncio shell of the SITL harness (``parnav sitl``, ``docs/spec/cli.md``).
 
 It owns the two UDP sockets (vehicle and target, :mod:`sitl_harness.udp`), parses
 incoming datagrams with pymavlink's ``MAVLink.parse_buffer`` (``robust_parsing``, one
@@ -12,7 +12,7 @@ and go out from the tick. The cores run on a fixed tick (200 Hz by default) with
 bounded work per tick; their clock is ``loop.time()`` (monotonic) times ``time_scale``.
 
 The mission is taken as an argument and read duck-typed
-(``companion.mission_model.Mission``): this package must not import ``companion``
+(``companion.mission.model.Mission``): this package must not import ``companion``
 (``tests/test_architecture.py``); the CLI builds the mission, target trajectory and
 initial vehicle state and passes them in.
 

@@ -12,7 +12,7 @@ wall clock has stepped back (an NTP correction, a VM restored from a snapshot):
 * at close, the last timestamp is written.
 
 The harness is the vehicle's side, so this is its own small implementation (a real
-autopilot's is not the companion's either); ``companion.signing`` is the companion's.
+autopilot's is not the companion's either); ``companion.mavlink.signing`` is the companion's.
 The file holds one decimal integer and never the key.
 """
 

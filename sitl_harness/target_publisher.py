@@ -3,7 +3,7 @@
 A separate MAVLink system (default system 2, component 1) with a 1 Hz heartbeat that
 emits, at the measurement rate of ``target.measurement``, either FOLLOW_TARGET (#144,
 the default) or GLOBAL_POSITION_INT (notes "Target telemetry" in
-``shared/spec/mavlink-notes.md``). FOLLOW_TARGET carries: ``timestamp`` in ms since
+``docs/spec/mavlink-notes.md``). FOLLOW_TARGET carries: ``timestamp`` in ms since
 the publisher started, ``est_capabilities`` = position | velocity | acceleration (bits
 0, 1, 2), lat / lon in degE7 and ``alt`` in m AMSL from the local position through
 :class:`guidance.geodesy.GeodeticOrigin`, ``vel`` / ``acc`` NED, ``position_cov`` (the

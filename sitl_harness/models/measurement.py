@@ -1,4 +1,4 @@
-"""The target measurement model (mission-format ``target.measurement``), pure numpy.
+"""The target measurement model (docs/spec/mission-format.md ``target.measurement``), pure numpy.
 
 Shared by the offline simulator and the SITL target publisher, so both see the same
 numbers. Measurements are taken on a fixed grid of engagement time, sample ``n`` at
@@ -50,7 +50,7 @@ class MeasurementModel:
     """Measurements of ``trajectory`` as configured by a ``MeasurementSpec``.
 
     ``spec`` is duck-typed (``rate_hz``, ``position_sigma_m``, ``velocity_sigma_m_s``,
-    ``dropouts_s``, ``seed``: ``companion.mission_model.MeasurementSpec``) so that this
+    ``dropouts_s``, ``seed``: ``companion.mission.model.MeasurementSpec``) so that this
     module needs nothing from ``companion``. ``extra_dropouts_s`` adds windows (the
     SITL ``--target-dropout`` faults) on top of the mission's.
     """

@@ -1,4 +1,4 @@
-"""Target motion models, in the paper's discrete form (mission-format "Expressions").
+"""Target motion models, in the paper's discrete form (docs/spec/mission-format.md "Expressions").
 
 The target's velocity angles are evaluated at the start of each step ``k`` and held
 for that step: ``p(k+1) = p(k) + Ts v_G d(mu_G(k, t_k), varpi_G(k, t_k))`` (eq 2 in

@@ -1,0 +1,302 @@
+"""``parnav run`` and ``parnav demo``: the daemon from the command line.
+
+``run`` connects to an autopilot (or the SITL harness) and a target source and flies
+the mission's first vehicle. ``demo`` starts the SITL harness and the companion in one
+process over loopback UDP on free ports, flies the demo mission, prints the result
+table, writes the plot and the logs, and exits 0 only on intercept.
+
+Exit status of ``run``: 0 when the run ended in order (intercept, ``max_time``, the
+pilot took over, SIGINT / SIGTERM) with the vehicle left in a commanded hold or with
+the pilot; 1 when the vehicle link was lost or the autopilot refused OFFBOARD / GUIDED.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import signal
+import socket
+import sys
+from pathlib import Path
+
+from companion.daemon.run import RunConfig, RunReport, run_companion
+from companion.mission.model import Mission
+from companion.navigation.scenario import initial_state, target_trajectory
+from companion.sim.offline import SimulationResult, VehicleRun
+from companion.sim.plot import plot_results
+from sitl_harness.faults import FaultConfig
+from sitl_harness.fleet import run_fleet
+from sitl_harness.server import SitlOptions, run_sitl
+
+DEMO_MISSION = Path(__file__).resolve().parents[2] / "config" / "missions" / "demo.yaml"
+
+
+def add_run_parsers(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser("run", help="the companion daemon: fly the mission over MAVLink")
+    r.add_argument("mission", type=Path)
+    r.add_argument("--vehicle", metavar="URL", help="autopilot URL (default: mission link)")
+    r.add_argument("--target", metavar="URL", help="target source URL (default: mission link)")
+    r.add_argument("--rate", type=float, metavar="HZ", help="setpoint rate (default: mission)")
+    r.add_argument("--log", type=Path, metavar="DIR", help="write flight.jsonl and flight.tlog")
+    r.add_argument("--json", action="store_true", help="print the run summary as JSON")
+    r.add_argument("--backend", choices=("pymavlink", "mavsdk"), help="vehicle link backend")
+    r.add_argument("--takeoff", type=float, metavar="ALT",
+                   help="arm and take off to ALT metres first if the vehicle is landed")
+    r.add_argument("--vehicle-name", metavar="NAME",
+                   help="which mission vehicle this companion flies (default: the first); "
+                        "a fleet runs one companion per vehicle")
+    r.add_argument("--signing-state", type=Path, metavar="FILE",
+                   help="where the outgoing signing timestamp persists (link.signing_key "
+                        "set; default ~/.local/state/parnav/signing_ts)")
+    r.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                   help="how long to wait for the vehicle's heartbeat (default 30 s)")
+
+    d = sub.add_parser("demo", help="SITL harness + companion in one process, no setup")
+    d.add_argument("mission", type=Path, nargs="?", default=DEMO_MISSION)
+    d.add_argument("--json", action="store_true")
+    d.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    d.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    d.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
+                   help="where the plot and logs go (default: out/)")
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _print_report(report: RunReport, out) -> None:
+    s = report.summary()
+    v = s["vehicles"][0]
+    link = s["link"]
+    t, t_star = v["time_s"], v["oracle_time_s"]
+
+    def fmt(x, spec=".2f"):
+        return "-" if x is None else format(x, spec)
+
+    print(f"{'vehicle':<10} {'law':<10} {'intercepted':<11} {'time_s':>8} {'miss_m':>7} "
+          f"{'oracle_s':>8} {'t/oracle':>8}", file=out)
+    print(f"{v['name']:<10} {v['law']:<10} {'yes' if v['intercepted'] else 'no':<11} "
+          f"{fmt(t):>8} {v['miss_distance_m']:>7.3f} {fmt(t_star):>8} "
+          f"{fmt(t / t_star if t and t_star else None, '.3f'):>8}", file=out)
+    print(f"outcome {report.outcome}; setpoints {link['setpoints_sent']} at "
+          f"{link['rate_hz']} Hz; latency p50 {link['latency_ms']['p50']} ms, p99 "
+          f"{link['latency_ms']['p99']} ms; failsafes {link['failsafes'] or 'none'}", file=out)
+
+
+async def _run_with_signals(coro_factory) -> RunReport:
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, stop.set)
+    try:
+        return await coro_factory(stop)
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.remove_signal_handler(sig)
+
+
+def cmd_run(args: argparse.Namespace, mission: Mission) -> int:
+    link = mission.link
+    names = [v.name for v in mission.vehicles]
+    if args.vehicle_name is not None and args.vehicle_name not in names:
+        print(f"parnav run: --vehicle-name {args.vehicle_name!r}: the mission's vehicles are "
+              f"{', '.join(names)}", file=sys.stderr)
+        return 2
+    cfg = RunConfig(
+        mission=mission,
+        vehicle_url=args.vehicle or link.vehicle_url,
+        target_url=args.target or link.target_url,
+        backend=args.backend or link.backend,
+        rate_hz=args.rate or link.setpoint_rate_hz,
+        log_dir=args.log,
+        takeoff_alt_m=args.takeoff,
+        connect_timeout_s=args.connect_timeout,
+        vehicle_index=0 if args.vehicle_name is None else names.index(args.vehicle_name),
+    )
+    if args.signing_state is not None:
+        cfg.signing_state_path = args.signing_state
+    report = asyncio.run(_run_with_signals(lambda stop: run_companion(cfg, stop)))
+    _print_report(report, sys.stderr if args.json else sys.stdout)
+    if args.json:
+        print(json.dumps(report.summary()))
+    return 1 if report.outcome in ("vehicle_link_lost", "offboard_refused") else 0
+
+
+async def demo_engagement(mission: Mission, *, autopilot: str = "px4",
+                          backend: str = "pymavlink", log_dir: Path | None = None,
+                          faults=None, stop: asyncio.Event | None = None,
+                          rate_hz: float | None = None,
+                          on_harness=None, start: str = "air",
+                          takeoff_alt_m: float | None = None,
+                          signing_state_path: Path | str | None = "default",
+                          harness_signing_key: bytes | None = None,
+                          harness_unsigned: bool = False,
+                          connect_timeout_s: float = 30.0) -> tuple[RunReport, dict]:
+    """Harness + companion on free loopback ports, in this event loop.
+
+    ``on_harness(harness)`` is called once the harness's sockets are open (tests use it
+    to watch the simulated vehicle or to take it over as a pilot would). Both sides
+    sign with the mission's ``link.signing_key`` when it has one;
+    ``harness_signing_key`` / ``harness_unsigned`` make the harness a peer with another
+    key or none, and ``signing_state_path`` is the companion's timestamp file
+    (``"default"``: ``companion.mavlink.signing.DEFAULT_STATE_PATH``)."""
+    vport, tport = _free_udp_port(), _free_udp_port()
+    traj = target_trajectory(mission)
+    init = initial_state(mission.vehicles[0], traj.p_at(0))
+    ready, sitl_stop = asyncio.Event(), asyncio.Event()
+
+    def harness_ready(harness) -> None:
+        if on_harness is not None:
+            on_harness(harness)
+        ready.set()
+
+    options = SitlOptions(
+        autopilot=autopilot, vehicle_url=f"udpout://127.0.0.1:{vport}",
+        target_url=f"udpout://127.0.0.1:{tport}", start=start, target_start="offboard",
+        faults=faults or FaultConfig(), signing_key=harness_signing_key,
+        unsigned=harness_unsigned)
+    sitl = asyncio.create_task(run_sitl(mission, traj, init, options=options,
+                                        ready=harness_ready, stop=sitl_stop))
+    try:
+        await asyncio.wait_for(ready.wait(), 10.0)
+        cfg = RunConfig(mission=mission, vehicle_url=f"udpin://127.0.0.1:{vport}",
+                        target_url=f"udpin://127.0.0.1:{tport}", backend=backend,
+                        rate_hz=rate_hz or mission.link.setpoint_rate_hz, log_dir=log_dir,
+                        takeoff_alt_m=takeoff_alt_m, connect_timeout_s=connect_timeout_s)
+        if signing_state_path != "default":
+            cfg.signing_state_path = None if signing_state_path is None else Path(
+                signing_state_path)
+        report = await run_companion(cfg, stop)
+    finally:
+        sitl_stop.set()
+        try:
+            harness_summary = await asyncio.wait_for(sitl, 10.0)
+        except Exception:
+            sitl.cancel()
+            harness_summary = None
+    return report, harness_summary if isinstance(harness_summary, dict) else {}
+
+
+async def demo_fleet_engagement(mission: Mission, *, autopilot: str = "px4",
+                                log_dir: Path | None = None, faults=None,
+                                stop: asyncio.Event | None = None,
+                                rate_hz: float | None = None,
+                                connect_timeout_s: float = 30.0,
+                                ) -> tuple[list[RunReport], dict]:
+    """A fleet harness (one simulated vehicle per mission vehicle, each its own system
+    id and ports, :mod:`sitl_harness.fleet`) and one companion per vehicle, all in this
+    event loop on loopback. With ``arrival: synchronous`` the companions plan a common
+    arrival from the peers' positions the fleet forwards."""
+    n = len(mission.vehicles)
+    ports = [(_free_udp_port(), _free_udp_port()) for _ in range(n)]
+    traj = target_trajectory(mission)
+    states = [initial_state(v, traj.p_at(0)) for v in mission.vehicles]
+    options = [SitlOptions(autopilot=autopilot, vehicle_url=f"udpout://127.0.0.1:{vp}",
+                           target_url=f"udpout://127.0.0.1:{tp}", target_start="offboard",
+                           faults=faults or FaultConfig())
+               for vp, tp in ports]
+    ready, fleet_stop = asyncio.Event(), asyncio.Event()
+    fleet = asyncio.create_task(run_fleet(mission, traj, states, options,
+                                          ready=lambda f: ready.set(), stop=fleet_stop))
+    stop = stop or asyncio.Event()
+    try:
+        await asyncio.wait_for(ready.wait(), 10.0)
+        cfgs = [RunConfig(mission=mission, vehicle_url=f"udpin://127.0.0.1:{vp}",
+                          target_url=f"udpin://127.0.0.1:{tp}", vehicle_index=i,
+                          rate_hz=rate_hz or mission.link.setpoint_rate_hz,
+                          log_dir=None if log_dir is None else log_dir / mission.vehicles[i].name,
+                          connect_timeout_s=connect_timeout_s)
+                for i, (vp, tp) in enumerate(ports)]
+        reports = list(await asyncio.gather(*(run_companion(c, stop) for c in cfgs)))
+    finally:
+        fleet_stop.set()
+        try:
+            summary = await asyncio.wait_for(fleet, 10.0)
+        except Exception:
+            fleet.cancel()
+            summary = {}
+    return reports, summary
+
+
+def fleet_summary(reports: list[RunReport]) -> dict:
+    """One run-schema object for a fleet: every vehicle, the links pooled (sums, the
+    worst latency percentiles, all failsafes) and the arrival spread on the loop clock."""
+    parts = [r.summary() for r in reports]
+    out = dict(parts[0])
+    out["vehicles"] = [p["vehicles"][0] for p in parts]
+    links = [p["link"] for p in parts]
+    rejected: dict[str, int] = {}
+    for ln in links:
+        for k, v in ln["rejected"].items():
+            rejected[k] = rejected.get(k, 0) + int(v)
+
+    def worst(key: str) -> float | None:
+        xs = [ln["latency_ms"][key] for ln in links if ln["latency_ms"].get(key) is not None]
+        return max(xs) if xs else None
+
+    out["link"] = {
+        "setpoints_sent": sum(ln["setpoints_sent"] for ln in links),
+        "rate_hz": min(ln["rate_hz"] for ln in links),
+        "latency_ms": {"p50": worst("p50"), "p99": worst("p99"), "max": worst("max")},
+        "failsafes": [f for ln in links for f in ln["failsafes"]],
+        "received": sum(ln["received"] for ln in links),
+        "rejected": rejected,
+    }
+    at = [r.intercept_loop_s for r in reports if r.intercept_loop_s is not None]
+    out["arrival_spread_s"] = (round(max(at) - min(at), 4)
+                               if len(at) == len(reports) else None)
+    return out
+
+
+def cmd_demo(args: argparse.Namespace, mission: Mission) -> int:
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    if len(mission.vehicles) > 1:
+        return _demo_fleet(args, mission, out)
+    report, _ = asyncio.run(_run_with_signals(lambda stop: demo_engagement(
+        mission, autopilot=args.autopilot, backend=args.backend, log_dir=out / "demo_log",
+        stop=stop)))
+    human = sys.stderr if args.json else sys.stdout
+    _print_report(report, human)
+    png = out / "demo.png"
+    _plot_report(report, mission, png)
+    print(f"plot: {png}  log: {report.log_path}", file=human)
+    if args.json:
+        print(json.dumps(report.summary()))
+    return 0 if report.intercepted else 1
+
+
+def _demo_fleet(args: argparse.Namespace, mission: Mission, out: Path) -> int:
+    """``parnav demo`` of a mission with several vehicles: the fleet harness and one
+    companion per vehicle (pymavlink backend)."""
+    reports, _ = asyncio.run(_run_with_signals(lambda stop: demo_fleet_engagement(
+        mission, autopilot=args.autopilot, log_dir=out / "demo_log", stop=stop)))
+    human = sys.stderr if args.json else sys.stdout
+    for r in reports:
+        _print_report(r, human)
+    summary = fleet_summary(reports)
+    print(f"arrival ({mission.arrival}): spread {summary['arrival_spread_s']} s; "
+          f"logs: {out / 'demo_log'}", file=human)
+    if args.json:
+        print(json.dumps(summary))
+    return 0 if all(r.intercepted for r in reports) else 1
+
+
+def _plot_report(report: RunReport, mission: Mission, png: Path) -> None:
+    import numpy as np
+
+    run = VehicleRun(name=report.vehicle_name, law=report.law,
+                     intercepted=report.intercepted, time_s=report.time_s,
+                     intercept_point_m=report.intercept_point_enu,
+                     positions_m=[np.asarray(p) for p in report.positions_enu] or
+                     [mission.vehicles[0].position_m])
+    traj = target_trajectory(mission)
+    n = max(1, round((report.time_s or report.engaged_s) / mission.sample_time_s))
+    res = SimulationResult(mission, report.law, [run], traj, n)
+    plot_results({f"{report.law} over MAVLink": res}, png, f"{mission.name}: SITL demo")

@@ -1,0 +1,66 @@
+"""The mission's obstacles as the navigation step sees them: the occupied-cell map and
+each vehicle's collision guard (docs/spec/guidance-math.md §13; ``obstacles`` and ``map`` keys of
+docs/spec/mission-format.md). Built once per mission, shared by the offline simulator, the SITL
+harness's contact check and the daemon."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.mission.model import MapSpec, Mission, VehicleSpec
+from obstacles.avoidance import Guard, GuardConfig
+from obstacles.occupancy import OccupancyMap, mission_map
+
+STOP_TIME_CONSTANTS = 3.0  # a first-order lag has shed 95 % of a velocity change by then
+
+
+def map_spec(mission: Mission) -> MapSpec:
+    return mission.map if mission.map is not None else MapSpec()
+
+
+def occupancy_for(mission: Mission, backend: str = "auto") -> OccupancyMap | None:
+    """The occupied-cell map of the mission (None without obstacles or a map file)."""
+    return mission_map(mission.obstacles, mission.map, backend=backend)
+
+
+def stop_time_s(vehicle: VehicleSpec) -> float:
+    """How long the vehicle needs to follow a velocity change (its lag), s."""
+    dyn = vehicle.dynamics
+    t = STOP_TIME_CONSTANTS * dyn.time_constant_s
+    if dyn.max_accel_m_s2 is not None and dyn.max_accel_m_s2 > 0.0:
+        t = max(t, vehicle.limits.v_max_m_s / dyn.max_accel_m_s2)
+    return t
+
+
+def guard_for(mission: Mission, vehicle: VehicleSpec, occupancy: OccupancyMap | None,
+              lagged: bool | None = None, stop_time: float | None = None,
+              time_budget_s: float | None = None) -> Guard | None:
+    """A vehicle's guard: radius = body radius + ``map.safety_margin``.
+
+    ``lagged`` (default: the vehicle model has a lag or an acceleration bound) turns on
+    the lag fan; the daemon, flying a real autopilot, always passes True, its
+    response time as ``stop_time`` and a ``time_budget_s`` below its loop period."""
+    if occupancy is None:
+        return None
+    spec = map_spec(mission)
+    dyn = vehicle.dynamics
+    if lagged is None:
+        lagged = dyn.time_constant_s > 0.0 or dyn.max_accel_m_s2 is not None
+    cfg = GuardConfig(
+        radius_m=vehicle.radius_m + spec.safety_margin_m,
+        detection_range_m=spec.detection_range_m,
+        stop_time_s=stop_time_s(vehicle) if stop_time is None else stop_time,
+        lagged=lagged,
+        time_budget_s=time_budget_s,
+    )
+    return Guard(occupancy, cfg)
+
+
+def body_contact(occupancy: OccupancyMap, radius_m: float, p0_m: np.ndarray,
+                 p1_m: np.ndarray) -> tuple[bool, float]:
+    """One flown segment against the map, the definitions of docs/spec/cli.md's figures: does the
+    body (``radius_m``, no safety margin) swept from ``p0_m`` to ``p1_m`` touch an
+    occupied cell (a collision), and its clearance at ``p1_m`` (body surface to the
+    nearest occupied cell, 0 when touching, rounded to the micrometre)."""
+    hit = occupancy.sweep_hits(p0_m, p1_m, radius_m)
+    return hit, round(max(occupancy.clearance_m(p1_m) - radius_m, 0.0), 6)

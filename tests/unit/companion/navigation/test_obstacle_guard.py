@@ -1,0 +1,187 @@
+"""The collision guard in the navigation step (obstacles/avoidance.py), checked with the
+brute-force map (a second, independent implementation of the occupancy queries)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+from helpers.paths import ROOT
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from companion.mission.loader import load_mission, parse_mission_text
+from companion.navigation.world import occupancy_for
+from companion.sim.offline import simulate
+from obstacles.brute_force import capsule_hits
+from obstacles.occupancy import map_from_decomposition
+
+MISSIONS = ROOT / "config" / "missions"
+
+
+def _mission(obstacles: list[dict], **over) -> object:
+    m = {
+        "name": "guard", "sample_time": 0.1, "max_time": over.pop("max_time", 90),
+        "capture_radius": 1.0,
+        "vehicles": [{"name": "v", "position": [0, 0, 30], "speed": over.pop("speed", 12),
+                      "radius": 0.5,
+                      "limits": over.pop("limits", {"v_min": 0.5, "v_max": 12,
+                                                    "M1": 1.5, "M2": 1.5}),
+                      "guidance": {"law": "parallel"}}],
+        "target": {"position": over.pop("target", [160, 20, 30]), "speed": 3,
+                   "flight_path_angle": "0", "heading": "0.4*sin(0.2*t)"},
+        "obstacles": obstacles,
+        "map": {"resolution": 1.0, "bounds": [[-40, -80, 0], [240, 120, 80]],
+                "safety_margin": 1.0, "detection_range": 30},
+    }
+    m.update(over)
+    return parse_mission_text(yaml.safe_dump(m), "<guard>")
+
+
+def _sent_steps_touching(res, occ) -> list[int]:
+    """Indices of sent steps whose swept *commanded* segment (body + margin) touches an
+    occupied cell, by brute force over every occupied box."""
+    boxes = occ.occupied_boxes
+    r = res.mission.vehicles[0].radius_m + res.mission.map.safety_margin_m
+    Ts = res.mission.sample_time_s
+    bad = []
+    for i, s in enumerate(res.vehicles[0].steps):
+        if s.guard_action == "trapped":
+            continue
+        if capsule_hits(s.p_V, s.p_V + Ts * s.v_setpoint, r, boxes):
+            bad.append(i)
+    return bad
+
+
+def test_a_fast_vehicle_never_passes_a_one_cell_wall():
+    """60 m/s at Ts = 0.1 s (6 m a step) at a 1 m thick wall, no way round within the
+    detection range: it stops in front of the wall, never beyond it, never touching."""
+    wall = [{"box": {"center": [60.5, 20, 40], "size": [1, 400, 80]}}]
+    mission = _mission(wall, speed=60, limits={"v_min": 0.5, "v_max": 60},
+                       target=[200, 20, 30], max_time=20)
+    occ = occupancy_for(mission)
+    res = simulate(mission, occupancy=occ)
+    run = res.vehicles[0]
+    xs = np.array([p[0] for p in run.positions_m])
+    assert xs.max() < 60.0 - 1.0, xs.max()  # never at or past the wall (margin kept)
+    assert run.collisions == 0 and not run.intercepted
+    assert run.guard_actions.get("brake", 0) + run.guard_actions.get("avoid", 0) > 0
+    assert _sent_steps_touching(res, occ) == []
+
+
+def test_without_the_guard_the_same_vehicle_flies_through():
+    """Control for the test above: the wall is real (the map without the guard is hit)."""
+    wall = [{"box": {"center": [60.5, 20, 40], "size": [1, 400, 80]}}]
+    mission = _mission(wall, speed=60, limits={"v_min": 0.5, "v_max": 60},
+                       target=[200, 20, 30], max_time=20)
+    occ = occupancy_for(mission)
+    free = _mission([], speed=60, limits={"v_min": 0.5, "v_max": 60},
+                    target=[200, 20, 30], max_time=20)
+    res = simulate(free)
+    hits = sum(occ.sweep_hits(a, b, 0.5) for a, b in
+               zip(res.vehicles[0].positions_m[:-1], res.vehicles[0].positions_m[1:],
+                   strict=True))
+    assert hits >= 1
+
+
+spheres = st.lists(
+    st.tuples(st.floats(25, 135), st.floats(-30, 50), st.floats(10, 50), st.floats(2, 9)),
+    min_size=2, max_size=8)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(spheres)
+def test_property_no_sent_step_touches_and_open_fields_are_crossed(field):
+    """Random sphere fields between vehicle and target (the start, the target's track
+    and the workspace floor kept clear): every step sent is free by brute force, the
+    true track never touches, and the target is intercepted."""
+    obstacles = []
+    for x, y, z, r in field:
+        c = np.array([x, y, z])
+        if np.linalg.norm(c - [0, 0, 30]) < r + 8 or abs(x - 160) < r + 15:
+            continue
+        obstacles.append({"sphere": {"center": [x, y, z], "radius": r}})
+    if not obstacles:
+        obstacles = [{"sphere": {"center": [80, 10, 30], "radius": 6}}]
+    mission = _mission(obstacles)
+    occ = occupancy_for(mission)
+    res = simulate(mission, occupancy=occ)
+    run = res.vehicles[0]
+    assert _sent_steps_touching(res, occ) == []
+    assert run.collisions == 0, run.summary()
+    assert run.intercepted, (obstacles, run.summary(), run.guard_actions)
+
+
+def test_every_obstacle_mission_is_intercepted_without_contact():
+    """The shipped obstacle missions (Example 4, wall with a gap, city block, forest,
+    the .bt pillars) in the offline simulator: intercept, zero collisions, a clearance
+    of at least the safety margin's worth kept, and the sent steps free by brute force
+    (map rebuilt with the brute-force backend)."""
+    paths = [MISSIONS / "paper" / "example4.yaml",
+             *sorted((MISSIONS / "obstacles").glob("*.yaml"))]
+    assert len(paths) >= 5
+    for path in paths:
+        mission = load_mission(path)
+        occ = occupancy_for(mission)
+        res = simulate(mission, occupancy=occ)
+        run = res.vehicles[0]
+        assert run.intercepted and run.collisions == 0, (path.name, run.summary())
+        assert run.min_clearance_m > 0.5 * mission.map.safety_margin_m, (path.name,
+                                                                          run.min_clearance_m)
+        assert sum(run.guard_actions.get(a, 0) for a in ("avoid", "brake")) > 0, path.name
+        brute = map_from_decomposition(occ.decomposition, "brute_force")
+        assert _sent_steps_touching(res, brute) == [], path.name
+
+
+def test_the_guards_time_budget_brakes_rather_than_search_late():
+    """With no time for a search (budget 0), a blocked step is answered by the brake
+    ("trapped": uncertified) after one check; without a budget the same step finds a
+    way round ("avoid"). The daemon sets the budget below its loop period."""
+    from dataclasses import replace
+
+    from companion.navigation.world import guard_for
+    from guidance.limits import FlightState
+
+    mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
+    spec = mission.vehicles[0]
+    occ = occupancy_for(mission)
+    guard = guard_for(mission, spec, occ)
+    p = np.array([40.0, 0.0, 30.0])  # 19 m before the wall (x = 59), heading into it
+    prev = FlightState.from_velocity(np.array([10.0, 0.0, 0.0]))
+    out = guard.step(p, prev.velocity, prev, prev, spec.limits, 0.05, np.array([150.0, 0, 30]))
+    assert out.action == "avoid" and out.checked > 1, out
+    guard.config = replace(guard.config, time_budget_s=0.0)
+    out = guard.step(p, prev.velocity, prev, prev, spec.limits, 0.05, np.array([150.0, 0, 30]))
+    assert out.action == "trapped" and out.checked == 1, out
+    assert out.flight.v_m_s < prev.v_m_s  # braking
+
+
+def test_the_daemon_widens_the_guard_by_what_the_link_adds():
+    """Stop time = base + round trip + the run of lost setpoints to expect; with no
+    reply in time but losses measured, the round trip is taken as RTT_MAX_S."""
+    from companion.daemon.run import RunReport, _guard_link_delay
+    from companion.link.interface import VehicleStatus
+    from companion.mavlink.session import RTT_MAX_S
+    from companion.navigation.navigator import Navigator
+    from companion.navigation.step import nav_params
+    from companion.navigation.world import guard_for
+
+    mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
+    spec = mission.vehicles[0]
+    guard = guard_for(mission, spec, occupancy_for(mission), lagged=True, stop_time=1.0)
+    nav = Navigator(nav_params(spec, 0.02, guard=guard))
+    report = RunReport(mission, "parallel", spec.name)
+
+    def status(rtt, loss):
+        return VehicleStatus(True, True, "offboard", False, "px4", 0.1,
+                             link_rtt_s=rtt, link_loss=loss)
+
+    _guard_link_delay(nav, 1.0, status(None, None), 0.02, report)
+    assert guard.config.stop_time_s == 1.0  # nothing measured yet
+    _guard_link_delay(nav, 1.0, status(0.4, 0.0), 0.02, report)
+    assert guard.config.stop_time_s == pytest.approx(1.4)
+    _guard_link_delay(nav, 1.0, status(0.4, 0.5), 0.02, report)
+    assert guard.config.stop_time_s == pytest.approx(1.4 + 10 * 0.02)  # 0.5**10 < 1e-3
+    _guard_link_delay(nav, 1.0, status(None, 0.9), 0.02, report)
+    assert guard.config.stop_time_s > 1.0 + RTT_MAX_S
+    assert report.link_rtt_max_s == pytest.approx(RTT_MAX_S)
