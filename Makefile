@@ -21,17 +21,17 @@ demo: $(STAMP)
 test: lint docs
 	$(PY) -m pytest -q -n 4
 
-# every benchmarks/*.py is a benchmark except these helpers (a new benchmark file is
-# picked up by itself; a new helper module must be added here)
-BENCH_HELPERS := benchmarks/machine.py benchmarks/report.py
-BENCH_ALL     := $(sort $(filter-out $(BENCH_HELPERS),$(wildcard benchmarks/*.py)))
+# every benchmarks/bench_*.py is a benchmark (a new one is picked up by itself); the
+# other modules there (machine.py, report.py) are helpers. The prefix keeps a benchmark
+# from shadowing a package (benchmarks/ is sys.path[0] when one runs)
+BENCH_ALL     := $(sort $(wildcard benchmarks/bench_*.py))
 # the long ones (fault matrix ~30 min, campaigns), left out by bench-quick
-BENCH_SLOW    := benchmarks/faults.py benchmarks/campaign.py
+BENCH_SLOW    := benchmarks/bench_faults.py benchmarks/bench_campaign.py
 BENCH_QUICK   := $(filter-out $(BENCH_SLOW),$(BENCH_ALL))
 
 # each benchmark writes benchmarks/results/<suite>.json and .md; report.py then writes
-# benchmarks/results/REPORT.md and regenerates README.md's block between the
-# bench:begin / bench:end markers (make test fails while that block is stale)
+# the full report into docs/benchmarks.md and the headline table into README.md, each
+# between the bench:begin / bench:end markers (make test fails while either is stale)
 bench: $(STAMP)
 	@set -e; for b in $(BENCH_ALL); do echo "== $$b"; $(PY) $$b; done
 	$(PY) benchmarks/report.py
@@ -40,7 +40,7 @@ bench-quick: $(STAMP)
 	@set -e; for b in $(BENCH_QUICK); do echo "== $$b"; $(PY) $$b; done
 	$(PY) benchmarks/report.py
 
-# only the report and the README block, from the results already there
+# only the report (docs/benchmarks.md and the README block), from the results already there
 bench-report: $(STAMP)
 	$(PY) benchmarks/report.py
 

@@ -33,12 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from companion.daemon.run import RunConfig, run_companion  # noqa: E402
-from companion.mission.loader import parse_mission_text  # noqa: E402
+from companion.daemon.run import RunConfig, run_companion
+from companion.mission.loader import parse_mission_text
 
 RESULTS = Path(__file__).resolve().parent / "results"
 MISSION = """

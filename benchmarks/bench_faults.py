@@ -19,7 +19,7 @@ Three missions: the demo, the wall with a gap, the noisy demo. Cells:
 * ``dropout``: the headline faults plus {1, 5, 10} s of target silence from 5 s, on
   each mission, ``--sweep-seeds`` seeds.
 
-    .venv/bin/python benchmarks/faults.py [--seeds 20] [--sweep-seeds 2] [--workers 6]
+    .venv/bin/python benchmarks/bench_faults.py [--seeds 20] [--sweep-seeds 2] [--workers 6]
 """
 
 from __future__ import annotations
@@ -28,19 +28,15 @@ import argparse
 import asyncio
 import json
 import os
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from machine import machine_info  # benchmarks/machine.py
 
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 
 RESULTS = Path(__file__).resolve().parent / "results"
 MISSIONS = ROOT / "config" / "missions"

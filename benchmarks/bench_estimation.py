@@ -1,11 +1,11 @@
 """Estimation benchmark: target-tracker quality and what it buys guidance.
 
-Run with ``.venv/bin/python benchmarks/estimation.py`` (options: ``--help``).
+Run with ``.venv/bin/python benchmarks/bench_estimation.py`` (options: ``--help``).
 
 For each measurement configuration (position noise sigma in {0, 0.5, 2, 5} m, velocity
 noise sigma / 2 m/s, rates {5, 20} Hz, noise seeds 1..``--seeds`` for sigma > 0) it
 flies a representative subset of the guidance suite's engagements
-(``benchmarks/guidance_suite.py``, imported, not copied: 6 bases, each with and
+(``benchmarks/bench_guidance.py``, imported, not copied: 6 bases, each with and
 without rate limits) and the paper's Example 1 case 1
 (``config/missions/paper/example1_case1.yaml``, Ts = 0.1 s) with
 :func:`companion.sim.offline.simulate`:
@@ -52,27 +52,20 @@ from typing import Any
 
 import numpy as np
 import yaml
+from bench_guidance import build_engagements
+from machine import machine_info
 from scipy.stats import chi2
+
+from companion.mission.loader import parse_mission_text
+from companion.navigation.navigator import Navigator, make_estimator
+from companion.navigation.scenario import target_trajectory
+from companion.navigation.step import nav_params
+from companion.sim.offline import simulate
+from guidance.oracle import oracle_time_piecewise
+from sitl_harness.models.measurement import MeasurementModel
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-# allow running without the editable install; ROOT goes first so that the `estimation`
-# package wins over this file (benchmarks/estimation.py) when benchmarks/ is on the path
-for _p in (str(HERE), str(ROOT)):
-    if _p in sys.path:
-        sys.path.remove(_p)
-    sys.path.insert(0, _p)
-
-from guidance_suite import build_engagements  # noqa: E402
-from machine import machine_info  # noqa: E402
-
-from companion.mission.loader import parse_mission_text  # noqa: E402
-from companion.navigation.navigator import Navigator, make_estimator  # noqa: E402
-from companion.navigation.scenario import target_trajectory  # noqa: E402
-from companion.navigation.step import nav_params  # noqa: E402
-from companion.sim.offline import simulate  # noqa: E402
-from guidance.oracle import oracle_time_piecewise  # noqa: E402
-from sitl_harness.models.measurement import MeasurementModel  # noqa: E402
 
 RESULTS_DIR = HERE / "results"
 EXAMPLE1 = ROOT / "config" / "missions" / "paper" / "example1_case1.yaml"

@@ -1,6 +1,6 @@
 """Guidance benchmark suite: every law against a fixed set of engagements.
 
-Run with ``make bench`` or ``.venv/bin/python benchmarks/guidance_suite.py``.
+Run with ``make bench`` or ``.venv/bin/python benchmarks/bench_guidance.py``.
 
 The engagements are generated deterministically below (no randomness): straight
 (level, climbing, diving) targets, steady turns, weaving, a climbing turn and pull-up /
@@ -33,18 +33,13 @@ from typing import Any
 
 import numpy as np
 import yaml
+from machine import machine_info  # benchmarks/machine.py
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:  # allow running without the editable install
-    sys.path.insert(0, str(ROOT))
-
-from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
-
-from companion.mission.loader import parse_mission_text  # noqa: E402
-from companion.navigation.step import nav_params, nav_step  # noqa: E402
-from companion.sim.offline import simulate  # noqa: E402
-from estimation.target_estimate import TargetEstimate  # noqa: E402
-from sitl_harness.models.vehicle import VehicleState  # noqa: E402
+from companion.mission.loader import parse_mission_text
+from companion.navigation.step import nav_params, nav_step
+from companion.sim.offline import simulate
+from estimation.target_estimate import TargetEstimate
+from sitl_harness.models.vehicle import VehicleState
 
 LAWS = ("parallel", "ppn", "apn", "pure_pursuit")
 RESULTS_DIR = Path(__file__).resolve().parent / "results"

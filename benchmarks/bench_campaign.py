@@ -34,22 +34,17 @@ import json
 import os
 import pstats
 import resource
-import sys
 import time
 from pathlib import Path
 
+from machine import machine_info
+
+from companion.campaign.backends import default_workers, run_local
+from companion.campaign.plan import parse_sweep, plan_campaign, plan_from_file
+from companion.mission.loader import parse_raw_text
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-# the repository first: benchmarks/obstacles.py must not shadow the obstacles package
-sys.path[:] = [str(ROOT)] + [p for p in sys.path if p != str(ROOT)]
-if str(HERE) not in sys.path:
-    sys.path.append(str(HERE))
-
-from machine import machine_info  # noqa: E402
-
-from companion.campaign.backends import default_workers, run_local  # noqa: E402
-from companion.campaign.plan import parse_sweep, plan_campaign, plan_from_file  # noqa: E402
-from companion.mission.loader import parse_raw_text  # noqa: E402
 
 RESULTS = HERE / "results"
 GOAL = 1000.0  # engagements per minute per core
@@ -175,7 +170,7 @@ def _markdown(results: list[dict], profile: list[dict], info: dict, speedup: flo
               agree: dict, agree_ex1: dict, speedup_perfect: float,
               agree_perfect: dict) -> str:
     lines = [
-        "# Campaign throughput (`benchmarks/campaign.py`)",
+        "# Campaign throughput (`benchmarks/bench_campaign.py`)",
         "",
         f"Goal: **at least {GOAL:.0f} engagements per minute per core**, 60 s engagements "
         "at 20 Hz (1200 steps), obstacle-free, local backend.",

@@ -1,6 +1,6 @@
 """Obstacle-map benchmark: the step guard of docs/spec/guidance-math.md §13 vs the number of cells.
 
-Run with ``.venv/bin/python benchmarks/obstacles.py`` (about 2-3 minutes on 2 cores;
+Run with ``.venv/bin/python benchmarks/bench_obstacles.py`` (about 2-3 minutes on 2 cores;
 ``--quick`` for a smoke run).
 
 World. A deterministic "city" at 1 m resolution: blocks of 60 m x 60 m, each holding
@@ -48,19 +48,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from machine import machine_info  # benchmarks/machine.py
+
+from obstacles.brute_force import BruteForceMap
+from obstacles.decomposition import CellDecomposition, decompose
+from obstacles.fcl_map import FclBoxMap, FclOcTreeMap
+from obstacles.occupancy import AUTO_BACKEND
+from obstacles.octomap_file import bt_data
+from obstacles.primitives import Box, Cylinder, Primitive, Sphere
 
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:  # allow running without the editable install
-    sys.path.insert(0, str(ROOT))
-
-from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
-
-from obstacles.brute_force import BruteForceMap  # noqa: E402
-from obstacles.decomposition import CellDecomposition, decompose  # noqa: E402
-from obstacles.fcl_map import FclBoxMap, FclOcTreeMap  # noqa: E402
-from obstacles.occupancy import AUTO_BACKEND  # noqa: E402
-from obstacles.octomap_file import bt_data  # noqa: E402
-from obstacles.primitives import Box, Cylinder, Primitive, Sphere  # noqa: E402
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 RESOLUTION_M = 1.0
@@ -511,9 +508,9 @@ def render(report: dict[str, Any]) -> str:
                      f"median t / t* {rf['t_over_oracle_median']:.3f}, worst guard p99 "
                      f"{rf['guard_us_p99_max']:.0f} us.")
     else:
-        lines.append("Not measured yet: `mission_figures()` in `benchmarks/obstacles.py` is the "
-                     "hook (intercept rate and time over oracle with obstacles, steps refused "
-                     "by the guard).")
+        lines.append("Not measured yet: `mission_figures()` in "
+                     "`benchmarks/bench_obstacles.py` is the hook (intercept rate and time "
+                     "over oracle with obstacles, steps refused by the guard).")
     lines.append("")
     return "\n".join(lines)
 
