@@ -241,6 +241,20 @@ Event = (
 )
 
 
+@dataclass(frozen=True)
+class SessionStatus:
+    """What the session knows about the vehicle right now."""
+
+    connected: bool
+    system_id: int | None
+    autopilot: str | None  # "px4" | "ardupilot" | "generic" | None before discovery
+    mode: str | None
+    mode_raw: str | None
+    armed: bool
+    landed_state: str | None  # see LandedStateChanged
+    since_heartbeat_s: float | None
+
+
 @dataclass
 class LinkCounters:
     """``received`` and ``rejected`` of docs/spec/cli.md's ``link`` object.

@@ -20,7 +20,7 @@ position and velocity per peer, validated like the target's; never a measurement
 A message whose own timestamp (FOLLOW_TARGET ``timestamp``, GLOBAL_POSITION_INT
 ``time_boot_ms``) repeats or goes backwards (a duplicated or reordered datagram) never
 replaces a newer one: a repeat counts as ``gated``, an older one as
-``invalid_values`` (:class:`companion.mavlink.session.StampOrder`; 0 = unstamped passes; five
+``invalid_values`` (:class:`companion.mavlink.stamp_order.StampOrder`; 0 = unstamped passes; five
 in a row from a restarted source reset the reference).
 
 Messages from any other system id are ignored and counted as ``gated``; NaN, inf or
@@ -39,21 +39,19 @@ from collections.abc import Sequence
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.mavlink.codec import MavlinkCodec
+from companion.mavlink.datagram import DatagramSession, EventQueue
 from companion.mavlink.events import TargetMeasured, TargetMeasurement
-from companion.mavlink.session import (
+from companion.mavlink.protocol import (
     COMPANION_COMPONENT_ID,
     DEFAULT_SYSTEM_ID,
-    HEARTBEAT_PERIOD_S,
-    MAX_POSITION_M,
-    MAX_SPEED_M_S,
-    UINT32_MS,
     Addr,
-    DatagramSession,
-    EventQueue,
-    MavlinkCodec,
-    StampOrder,
+    heartbeat_message,
+    next_heartbeat_s,
 )
 from companion.mavlink.signing import Signer
+from companion.mavlink.stamp_order import UINT32_MS, StampOrder, order_rejection
+from companion.mavlink.validation import MAX_POSITION_M, MAX_SPEED_M_S, all_finite
 from guidance.frames import ned_to_enu
 from guidance.geodesy import GeodeticOrigin
 
@@ -117,12 +115,8 @@ class TargetSession(DatagramSession):
 
     def handle_timer(self, now_s: float) -> None:
         if now_s >= self._next_heartbeat_s:
-            msg = mavlink2.MAVLink_heartbeat_message(
-                mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-                mavlink2.MAV_STATE_ACTIVE, 3)
-            self._out.append((self._codec.pack(msg), self.target_addr))
-            self._next_heartbeat_s = max(self._next_heartbeat_s + HEARTBEAT_PERIOD_S,
-                                         now_s + 0.5 * HEARTBEAT_PERIOD_S)
+            self._out.append((self._codec.pack(heartbeat_message()), self.target_addr))
+            self._next_heartbeat_s = next_heartbeat_s(self._next_heartbeat_s, now_s)
 
     # ------------------------------------------------------------------ decoding
 
@@ -149,8 +143,7 @@ class TargetSession(DatagramSession):
             return
         why = self._order[kind].check(meas.timestamp_ms)
         if why is not None:  # duplicated or reordered: never overwrite a newer measurement
-            self._reject("gated" if why == "duplicate" else "invalid_values",
-                         f"{kind} {why}", m)
+            self._reject(order_rejection(why), f"{kind} {why}", m)
             return
         self._codec.counters.received += 1
         self.latest = meas
@@ -172,14 +165,13 @@ class TargetSession(DatagramSession):
         why = self._peer_order.setdefault(m.get_srcSystem(), StampOrder(UINT32_MS)).check(
             state.timestamp_ms)
         if why is not None:
-            self._reject("gated" if why == "duplicate" else "invalid_values",
-                         f"peer GLOBAL_POSITION_INT {why}", m)
+            self._reject(order_rejection(why), f"peer GLOBAL_POSITION_INT {why}", m)
             return
         self._codec.counters.received += 1
         self.peers[m.get_srcSystem()] = state
 
     def _local_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
-        if not (_all_finite(lat_deg, lon_deg, alt_m) and abs(lat_deg) <= 90.0
+        if not (all_finite(lat_deg, lon_deg, alt_m) and abs(lat_deg) <= 90.0
                 and abs(lon_deg) <= 180.0 and abs(alt_m) < MAX_POSITION_M):
             raise _Invalid(f"impossible position {lat_deg}, {lon_deg}, {alt_m}")
         p_enu = ned_to_enu(self.origin.geodetic_to_ned(lat_deg, lon_deg, alt_m))
@@ -217,11 +209,7 @@ class TargetSession(DatagramSession):
                                  "GLOBAL_POSITION_INT")
 
 
-def _all_finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
-
-
-def _vector_enu(v_ned: Sequence[float], bound: float, what: str) -> np.ndarray:
+def _vector_enu(v_ned: Sequence[float] | np.ndarray, bound: float, what: str) -> np.ndarray:
     v = np.asarray(v_ned, dtype=float)
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise _Invalid(f"non-finite {what}")
