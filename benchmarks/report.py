@@ -1,22 +1,23 @@
-"""Benchmark report: every ``benchmarks/results/*.json`` into one Markdown report and the
-README's benchmark section.
+"""Benchmark report: every ``benchmarks/results/*.json`` into the documentation's
+benchmark page and the README's headline table.
 
-    .venv/bin/python benchmarks/report.py           # write results/REPORT.md, regenerate README
+    .venv/bin/python benchmarks/report.py           # regenerate docs/benchmarks.md and README
     .venv/bin/python benchmarks/report.py --check   # exit 1 if either is stale, write nothing
 
-One section per suite (one results file): the machine it ran on and when, its headline
-figures, each a ratio or a percentile against the baseline measured in the same run
-(t / t* against the oracle of the same engagement, FCL against the brute force on the
-same queries, achieved against requested rate, the tracker against raw measurements,
-faulted cells against the fault-free cell), and whether each stated goal is met. A
+The page (``docs/benchmarks.md``) gets the full report: an overview, then one section per
+suite (one results file): the machine it ran on and when, its headline figures, each a
+ratio or a percentile against the baseline measured in the same run (t / t* against the
+oracle of the same engagement, FCL against the brute force on the same queries, achieved
+against requested rate, the tracker against raw measurements, faulted cells against the
+fault-free cell), the detail tables, and whether each stated goal is met. The README gets
+one row per suite: its headline figure against its baseline and its goal count. A
 results file of a suite this module does not know still appears (machine, scalars,
 goal-like entries, small tables), so a new benchmark is never silently left out.
 
-The README's block lies between ``<!-- bench:begin -->`` and ``<!-- bench:end -->``;
-everything outside the markers is left alone. Only JSON is read: the benchmark modules
-are never imported (``benchmarks/estimation.py`` would shadow the ``estimation``
-package). The output depends on the JSON files only (no clock, no paths), so
-generating twice gives the same bytes.
+In both files the generated part lies between ``<!-- bench:begin -->`` and
+``<!-- bench:end -->``; everything outside the markers is hand-written and left alone.
+Only JSON is read: the benchmark modules are never imported. The output depends on the
+JSON files only (no clock, no paths), so generating twice gives the same bytes.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RESULTS = HERE / "results"
 README = ROOT / "README.md"
-REPORT_NAME = "REPORT.md"
+PAGE = ROOT / "docs" / "benchmarks.md"
 BEGIN = "<!-- bench:begin -->"
 END = "<!-- bench:end -->"
 
@@ -129,9 +130,11 @@ class Section:
     source: str  # results file name
     machine: dict[str, Any] | None
     wall_s: float | None
-    summary: list[str] = field(default_factory=list)  # README and REPORT
-    detail: list[str] = field(default_factory=list)  # REPORT only
+    summary: list[str] = field(default_factory=list)  # the page's section
+    detail: list[str] = field(default_factory=list)  # the page's section, after the summary
     goals: list[Goal] = field(default_factory=list)
+    # the README's row: (headline figure, this run, baseline of the same run)
+    headline: tuple[str, str, str] = ("no headline figure", "-", "-")
 
 
 def machine_line(m: dict[str, Any] | None, wall_s: float | None) -> str:
@@ -219,6 +222,11 @@ def guidance(d: dict[str, Any], sec: Section) -> None:
             f"{f(par, 4)} vs " + ", ".join(f"{LAW_NAMES.get(k, k)} {f(v, 4)}"
                                           for k, v in others.items()),
             all(_num(v) and par < v for v in others.values())))
+    sec.headline = (
+        f"parallel navigation, median t / t* over {d.get('n_engagements', '?')} engagements "
+        "(worst on constant-velocity targets without limits)",
+        f"{f(par, 4)} (worst {f(get(cv, 'max_ratio'), 4)})",
+        ", ".join(f"{LAW_NAMES.get(k, k)} {f(v, 4)}" for k, v in others.items()) or "-")
 
 
 # ---------------------------------------------------------------- estimation
@@ -302,6 +310,16 @@ def estimation(d: dict[str, Any], sec: Section) -> None:
                 f"{f(e.get('parallel/imm median_s'), 1)} vs {f(e.get('ppn/imm median_s'), 1)} "
                 f"s at {f(e.get('rate_hz'), 0)} Hz" for e in zero),
             len(ok) == len(ex1)))
+    rates = sorted(k[0] for k in goal_rows if k[1] == "parallel/imm" and _num(k[0]))
+    if rates:
+        g, raw = goal_rows[(rates[-1], "parallel/imm")], goal_rows.get((rates[-1],
+                                                                       "parallel/raw"))
+        sec.headline = (
+            f"sigma = {f(g_sigma, 1)} m at {f(rates[-1], 0)} Hz: parallel navigation on the "
+            "IMM tracker, intercepts and median t / t*",
+            f"{pct(g.get('intercept_rate'))}, {f(g.get('ratio_median'))}",
+            f"raw measurements {pct(get(raw, 'intercept_rate'))}, "
+            f"{f(get(raw, 'ratio_median'))}" if raw else "-")
 
 
 # ---------------------------------------------------------------- obstacles
@@ -399,6 +417,14 @@ def obstacles(d: dict[str, Any], sec: Section) -> None:
         known = [c for c in coll if _num(c)]
         sec.goals.append(Goal("no collision on any mission flown with the guard",
                               f"{sum(known)} collisions", sum(known) == 0 if known else None))
+    if sizes:
+        last = sizes[-1]
+        octree, brute = us(last, "fcl_octree", "near"), us(last, "brute_force", "near")
+        sec.headline = (
+            f"step check (`sweep_hits`) at {count(last.get('n_occupied'))} occupied cells, "
+            "FCL OcTree",
+            f"{f(octree, 1)} us",
+            f"brute force {f(brute, 0)} us ({times(ratio(brute, octree), 0)} slower)")
 
 
 # ---------------------------------------------------------------- companion loop
@@ -432,6 +458,9 @@ def companion_loop(d: dict[str, Any], sec: Section) -> None:
                if _num(achieved) and _num(p99) else None)
         sec.goals.append(Goal(goal, f"{f(run.get('rate_hz'), 2)} Hz ({pct(achieved, 2)}), "
                                     f"p99 {f(p99)} ms", met))
+        sec.headline = (f"{g['backend']} at {g['rate_hz']:.0f} Hz: achieved setpoint rate, "
+                        "p99 latency", f"{pct(achieved, 1)}, p99 {f(p99)} ms",
+                        f"requested {g['rate_hz']:.0f} Hz")
 
 
 # ---------------------------------------------------------------- fault matrix
@@ -446,6 +475,14 @@ def _mission(c: dict[str, Any]) -> str:
 def _rate(c: dict[str, Any], missing: float) -> float:
     r = c.get("intercept_rate")
     return r if _num(r) else missing
+
+
+def _span(xs: list[Any]) -> str:
+    nums = [x for x in xs if _num(x)]
+    if not nums:
+        return "-"
+    lo, hi = min(nums), max(nums)
+    return f(lo) if lo == hi else f"{f(lo)}-{f(hi)}"
 
 
 def faults(d: dict[str, Any], sec: Section) -> None:
@@ -499,10 +536,9 @@ def faults(d: dict[str, Any], sec: Section) -> None:
         sec.summary += ["", f"The other {len(rest)} cells ({runs} runs): "
                         f"{pct(ratio(hit, runs))} intercepts; cells below 100 %: {below}; "
                         f"worst: {worst.get('cell')} on {_mission(worst)} "
-                        f"({pct(worst.get('intercept_rate'))}). Every cell is listed in "
-                        "`benchmarks/results/REPORT.md`."]
-    sec.detail += ["Every cell:", ""]
-    sec.detail += table(head, (row(c) for c in cells))
+                        f"({pct(worst.get('intercept_rate'))}), each in the table below."]
+        sec.detail += ["The other cells:", ""]
+        sec.detail += table(head, (row(c) for c in rest))
     for mission in dict.fromkeys(str(c.get("mission")) for c in cells):
         grid: dict[tuple[int, int], dict[str, Any]] = {}
         for c in cells:
@@ -531,6 +567,12 @@ def faults(d: dict[str, Any], sec: Section) -> None:
             f">= {pct(FAULT_GOAL_RATE)} intercepts at the headline faults, on every mission",
             f"{pct(ratio(hit, runs))} over {runs} runs on {len(heads)} mission(s); worst "
             f"{_mission(worst)} {pct(rate)}", rate >= FAULT_GOAL_RATE if _num(rate) else None))
+        meds = [c.get("t_over_oracle_median") for c in heads]
+        bases = [get(baseline(str(c.get("mission"))), "t_over_oracle_median") for c in heads]
+        sec.headline = (
+            f"headline faults on {len(heads)} mission(s): intercepts, median t / t*",
+            f"{pct(ratio(hit, runs))} of {runs} runs, {_span(meds)}",
+            f"no loss or latency: {_span(bases)}")
     for key, what in (("setpoints_into_occupied", "no setpoint into an occupied cell"),
                       ("contacts", "no harness contact")):
         vals = [c[key] for c in cells if _num(c.get(key))]
@@ -656,6 +698,16 @@ def campaign(d: dict[str, Any], sec: Section) -> None:
             f"{f(rate, 1)} ({cell(best.get('engine', 'single'))}, "
             f"{cell(best.get('workers'))} worker(s))",
             rate >= goal if _num(rate) and _num(goal) else None))
+    lock = [r for r in rows if r.get("kind") == "noisy" and r.get("engine") == "lockstep"]
+    single = [r for r in rows if r.get("kind") == "noisy" and r.get("engine") != "lockstep"]
+    if lock and single:
+        best = max(lock, key=lambda r: r.get("engagements_per_min_per_core") or 0.0)
+        sec.headline = (
+            "lockstep engine, noisy campaign runs: engagements per minute per core",
+            f(best.get("engagements_per_min_per_core"), 1),
+            f"one by one on the same seeds "
+            f"{f(single[0].get('engagements_per_min_per_core'), 1)} "
+            f"({times(d.get('lockstep_speedup_per_cpu'))} per CPU-minute)")
 
 
 SUITES: dict[str, Callable[[dict[str, Any], Section], None]] = {
@@ -735,24 +787,30 @@ def _join(lines: list[str]) -> str:
     return "\n".join(out).rstrip("\n")
 
 
-def report_md(sections: list[Section]) -> str:
-    lines = ["# Benchmark report", "",
-             "Generated by `benchmarks/report.py` from `benchmarks/results/*.json` (`make "
-             "bench` runs every benchmark, then this); do not edit by hand. Each figure is "
-             "a ratio or a percentile against the baseline measured in the same run; see "
-             "`benchmarks/README.md` for how each suite pairs them.", ""]
-    lines += [*overview(sections), ""]
+GENERATED = ("<!-- generated by benchmarks/report.py from benchmarks/results/*.json: "
+             "edit those, not this -->")
+
+
+def page_block(sections: list[Section]) -> str:
+    """docs/benchmarks.md's block: the overview, then every suite with its detail."""
+    lines = [GENERATED, "", *overview(sections), ""]
     for sec in sections:
-        lines += render_section(sec, 2, detail=True)
-    return _join(lines) + "\n"
+        lines += render_section(sec, 3, detail=True)
+    return _join(lines)
 
 
 def readme_block(sections: list[Section]) -> str:
-    lines = ["<!-- generated by benchmarks/report.py from benchmarks/results/*.json: "
-             "edit those, not this -->", ""]
-    lines += [*overview(sections), ""]
-    for sec in sections:
-        lines += render_section(sec, 3, detail=False)
+    """The README's block: one row per suite, its headline figure against its baseline."""
+    def day(sec: Section) -> str:
+        return machine_line(sec.machine, None).removeprefix("Ran ").split(" ")[0]
+
+    lines = [GENERATED, ""]
+    lines += table(["suite", "headline figure", "this run", "baseline in the same run",
+                    "goals", "ran"],
+                   ([sec.suite, *sec.headline, _goal_count(sec), day(sec)]
+                    for sec in sections))
+    lines += ["", "Every table, the machine of each run and every goal: "
+              "[docs/benchmarks.md](docs/benchmarks.md)."]
     return _join(lines)
 
 
@@ -775,39 +833,37 @@ def _diff(old: str, new: str, name: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--results", type=Path, default=RESULTS, help="directory of *.json")
-    ap.add_argument("--readme", type=Path, default=README, help="file with the markers")
-    ap.add_argument("--report", type=Path, default=None,
-                    help=f"Markdown report to write (default RESULTS/{REPORT_NAME})")
+    ap.add_argument("--readme", type=Path, default=README,
+                    help="file with the markers for the headline table")
+    ap.add_argument("--page", type=Path, default=PAGE,
+                    help="file with the markers for the full report")
     ap.add_argument("--check", action="store_true",
-                    help="write nothing; exit 1 if the README block or the report is stale")
+                    help="write nothing; exit 1 if the README block or the page is stale")
     args = ap.parse_args(argv)
-    report_path = args.report or args.results / REPORT_NAME
     sections = load_sections(args.results)
     if not sections:
         print(f"report.py: no *.json in {args.results}", file=sys.stderr)
         return 2
-    report = report_md(sections)
-    try:
-        old_readme = args.readme.read_text()
-        new_readme = replace_block(old_readme, readme_block(sections))
-    except (OSError, ValueError) as exc:
-        print(f"report.py: {args.readme}: {exc}", file=sys.stderr)
-        return 2
+    files = []  # (path, on disk, generated)
+    for path, block in ((args.readme, readme_block(sections)),
+                        (args.page, page_block(sections))):
+        try:
+            old = path.read_text()
+            files.append((path, old, replace_block(old, block)))
+        except (OSError, ValueError) as exc:
+            print(f"report.py: {path}: {exc}", file=sys.stderr)
+            return 2
+    stale = [(path, old, new) for path, old, new in files if old != new]
     if args.check:
-        old_report = report_path.read_text() if report_path.exists() else ""
-        stale = [(name, old, new) for name, old, new in
-                 ((str(args.readme), old_readme, new_readme),
-                  (str(report_path), old_report, report)) if old != new]
-        for name, old, new in stale:
-            print(f"report.py --check: {name} is not what benchmarks/report.py generates "
-                  "from the results; run `.venv/bin/python benchmarks/report.py`",
+        for path, old, new in stale:
+            print(f"report.py --check: {path}'s block is not what benchmarks/report.py "
+                  "generates from the results; run `.venv/bin/python benchmarks/report.py`",
                   file=sys.stderr)
-            print(_diff(old, new, name)[:4000], file=sys.stderr)
+            print(_diff(old, new, str(path))[:4000], file=sys.stderr)
         return 1 if stale else 0
-    report_path.write_text(report)
-    if new_readme != old_readme:
-        args.readme.write_text(new_readme)
-    print(f"wrote {report_path} ({len(sections)} suites) and the block of {args.readme}")
+    for path, _, new in stale:
+        path.write_text(new)
+    print(f"wrote the blocks of {args.readme} and {args.page} ({len(sections)} suites)")
     return 0
 
 
