@@ -25,9 +25,11 @@ from __future__ import annotations
 
 import asyncio
 import re
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
+
+import numpy as np
 
 from companion.mavlink.events import TargetMeasurement, VehicleTelemetry
 
@@ -129,7 +131,8 @@ class VehicleLink(Protocol):
 
     async def takeoff(self, alt_m: float, timeout_s: float) -> None: ...
 
-    def send_velocity_ned(self, v_ned_m_s: object, yaw_rad: float | None = None) -> float:
+    def send_velocity_ned(self, v_ned_m_s: Sequence[float] | np.ndarray,
+                          yaw_rad: float | None = None) -> float:
         """Send one velocity setpoint now (non-blocking); returns the send time."""
 
     async def start_offboard(self, timeout_s: float) -> None: ...

@@ -65,7 +65,11 @@ from companion.link.interface import (
     takeoff_tolerance_m,
 )
 from companion.mavlink.events import LinkCounters, VehicleTelemetry
-from companion.mavlink.session import COMPANION_COMPONENT_ID, DEFAULT_SYSTEM_ID, HEARTBEAT_TIMEOUT_S
+from companion.mavlink.protocol import (
+    COMPANION_COMPONENT_ID,
+    DEFAULT_SYSTEM_ID,
+    HEARTBEAT_TIMEOUT_S,
+)
 
 log = logging.getLogger("parnav.mavsdk")
 

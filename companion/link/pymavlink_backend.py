@@ -1,21 +1,15 @@
 """The default vehicle link: :class:`~companion.mavlink.session.MavlinkSession` in an asyncio shell.
 
-This module is the only place with sockets for the pymavlink backend (docs/spec/style-anchors.md
-§1): a :class:`_UdpShell` (asyncio ``DatagramProtocol``) feeds a sans-I/O core, sends
-what it hands back and arms one ``loop.call_at`` timer at ``core.get_timer()``. It
-uses the loop's monotonic ``loop.time()`` only; the tlog's wall-clock stamps are that
-clock plus an offset read once when the file is opened.
-
-URLs (MAVSDK style, docs/spec/mavlink-notes.md "Identities and ports"): ``udpin://HOST:PORT`` binds
-and replies to the vehicle's address (before a vehicle was heard: to the last sender);
-``udpout://HOST:PORT`` sends to that address from an ephemeral port.
+:class:`PymavlinkVehicleLink` implements :class:`companion.link.interface.VehicleLink`
+on a :class:`~companion.link.udp_shell.UdpShell` (the socket, the timer and the URLs of
+docs/spec/mavlink-notes.md "Identities and ports"); a ``tlog_path`` logs every datagram
+(:mod:`companion.link.tlog`). It turns the session's events into awaited results:
+command and parameter replies resolve futures, state changes wake the waits of
+:class:`~companion.link.interface.Pulse`, and every wait is bounded by its timeout.
 
 The same shell carries :class:`~companion.mavlink.target_session.TargetSession` on a second
-socket: :class:`PymavlinkTargetSource`, which both backends use for the target.
-
-A tlog (``tlog_path``) is what ``mavutil.mavlink_connection(path)`` and mavlogdump
-read: for every datagram received or sent, an 8-byte big-endian microsecond Unix
-time stamp followed by the raw bytes; flushed at least once a second.
+socket: :class:`~companion.link.target_source.PymavlinkTargetSource`, which both backends
+use for the target (importable from here too, as :class:`TlogWriter` is).
 """
 
 from __future__ import annotations
@@ -23,11 +17,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import struct
-import time
-from collections.abc import AsyncIterator, Callable, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, BinaryIO, Protocol, cast
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -37,9 +28,11 @@ from companion.link.interface import (
     LinkTimeout,
     Pulse,
     VehicleStatus,
-    parse_udp_url,
     takeoff_tolerance_m,
 )
+from companion.link.target_source import PymavlinkTargetSource
+from companion.link.tlog import TLOG_FLUSH_S, TlogWriter
+from companion.link.udp_shell import UdpShell
 from companion.mavlink.events import (
     CommandAcked,
     CommandTimedOut,
@@ -47,181 +40,20 @@ from companion.mavlink.events import (
     LinkCounters,
     ParamSetResolved,
     ParamSetTimedOut,
-    TargetMeasured,
-    TargetMeasurement,
     VehicleTelemetry,
     VehicleTelemetryUpdated,
 )
-from companion.mavlink.session import (
-    COMPANION_COMPONENT_ID,
-    DEFAULT_SYSTEM_ID,
-    Addr,
-    MavlinkSession,
-    SessionError,
-)
+from companion.mavlink.protocol import COMPANION_COMPONENT_ID, DEFAULT_SYSTEM_ID, SessionError
+from companion.mavlink.session import MavlinkSession
 from companion.mavlink.signing import Signer
-from companion.mavlink.target_session import TargetSession
-from companion.mission.model import LinkSpec
-from guidance.geodesy import GeodeticOrigin
+
+# PymavlinkTargetSource, TlogWriter and TLOG_FLUSH_S lived here: still importable
+__all__ = ["CONNECT_SETTLE_S", "SETPOINT_FRESH_S", "TAKEOFF_SETTLED_M_S", "TLOG_FLUSH_S",
+           "PymavlinkTargetSource", "PymavlinkVehicleLink", "TlogWriter"]
 
 SETPOINT_FRESH_S = 1.0  # start_offboard needs a setpoint at most this old
 TAKEOFF_SETTLED_M_S = 0.1  # take-off done: near the altitude and no longer climbing
-TLOG_FLUSH_S = 1.0
 CONNECT_SETTLE_S = 2.0  # connect() waits this long at most for position and landed state
-
-
-class _Core(Protocol):
-    def receive_datagram(self, data: bytes, addr: Addr | None, now_s: float) -> None: ...
-    def datagrams_to_send(self, now_s: float) -> list[tuple[bytes, Addr | None]]: ...
-    def get_timer(self) -> float: ...
-    def next_event(self) -> Event | None: ...
-
-
-class TlogWriter:
-    """MAVLink telemetry log: ``>Q`` Unix microseconds + raw packet, per datagram."""
-
-    def __init__(self, path: str | Path, now_s: float) -> None:
-        self.path = Path(path)
-        self._file: BinaryIO | None = self.path.open("wb")
-        self._epoch_offset_s = time.time() - now_s  # read once; stamps follow now_s
-        self._last_flush_s = now_s
-
-    def write(self, packet: bytes, now_s: float) -> None:
-        if self._file is None:
-            return
-        stamp_us = int((self._epoch_offset_s + now_s) * 1e6)
-        self._file.write(struct.pack(">Q", stamp_us) + packet)
-        self.maybe_flush(now_s)
-
-    def maybe_flush(self, now_s: float) -> None:
-        """Flush when the last flush is at least a second old."""
-        if now_s - self._last_flush_s >= TLOG_FLUSH_S:
-            self.flush(now_s)
-
-    def flush(self, now_s: float) -> None:
-        if self._file is not None:
-            self._file.flush()
-            self._last_flush_s = now_s
-
-    def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-
-
-class _UdpShell(asyncio.DatagramProtocol):
-    """Feed a sans-I/O core from one UDP socket; send its output; one timer."""
-
-    def __init__(self, core_factory: Callable[[float], _Core], url: str,
-                 on_events: Callable[[Event], None], tlog_path: str | Path | None) -> None:
-        self.url = parse_udp_url(url)
-        self._core_factory = core_factory
-        self._on_event = on_events
-        self._tlog_path = tlog_path
-        self.core: _Core | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._transport: asyncio.DatagramTransport | None = None
-        self._timer: asyncio.TimerHandle | None = None
-        self._tlog: TlogWriter | None = None
-        self._last_sender: Addr | None = None
-        self._remote: Addr | None = ((self.url.host, self.url.port)
-                                     if self.url.mode == "udpout" else None)
-        self.datagrams_sent = 0
-        self.datagrams_unsent = 0  # nobody to send to yet (udpin before any peer)
-        self.send_errors = 0
-        self.closed = False
-
-    async def open(self) -> None:
-        if self._transport is not None:
-            return
-        if self.closed:
-            raise LinkError("CLOSED", "open()")
-        loop = asyncio.get_running_loop()
-        self._loop = loop
-        if self.url.mode == "udpin":
-            local = (self.url.host, self.url.port)
-        else:  # an ephemeral port on the interface that reaches the remote
-            local = ("127.0.0.1" if self.url.host.startswith("127.") else "0.0.0.0", 0)
-        try:
-            await loop.create_datagram_endpoint(lambda: self, local_addr=local)
-        except OSError as exc:
-            raise LinkError("BIND_ERROR", "open()", f"{self.url}: {exc}") from exc
-        self.core = self._core_factory(loop.time())
-        if self._tlog_path is not None:
-            self._tlog = TlogWriter(self._tlog_path, loop.time())
-        self.service()
-
-    @property
-    def local_address(self) -> tuple[str, int]:
-        if self._transport is None:
-            raise LinkError("CLOSED", "local_address", "the socket is not open")
-        host, port = self._transport.get_extra_info("sockname")[:2]
-        return str(host), int(port)
-
-    def now(self) -> float:
-        if self._loop is None:
-            raise LinkError("CLOSED", "now()", "the socket is not open")
-        return self._loop.time()
-
-    # asyncio.DatagramProtocol
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        # CPython 3.11's selector datagram transport does not subclass DatagramTransport
-        self._transport = cast(asyncio.DatagramTransport, transport)
-
-    def datagram_received(self, data: bytes, addr: Any) -> None:
-        if self.core is None or self.closed:
-            return
-        now = self.now()
-        self._last_sender = addr
-        if self._tlog is not None:
-            self._tlog.write(data, now)
-        self.core.receive_datagram(data, addr, now)
-        self.service()
-
-    def error_received(self, exc: Exception) -> None:
-        self.send_errors += 1  # e.g. ICMP port unreachable while the peer is not up yet
-
-    def connection_lost(self, exc: Exception | None) -> None:
-        self._transport = None
-
-    def service(self) -> float:
-        """Send what the core has, hand its events over, re-arm the timer; returns now."""
-        now = self.now()
-        if self.core is None or self.closed:
-            return now
-        for data, addr in self.core.datagrams_to_send(now):
-            dest = addr or self._remote or self._last_sender
-            if dest is None or self._transport is None:
-                self.datagrams_unsent += 1
-                continue
-            self._transport.sendto(data, dest)
-            self.datagrams_sent += 1
-            if self._tlog is not None:
-                self._tlog.write(data, now)
-        while (event := self.core.next_event()) is not None:
-            self._on_event(event)
-        if self._tlog is not None:
-            self._tlog.maybe_flush(now)
-        if self._timer is not None:
-            self._timer.cancel()
-        assert self._loop is not None
-        self._timer = self._loop.call_at(max(self.core.get_timer(), now + 1e-3), self.service)
-        return now
-
-    def close(self) -> None:
-        if self.closed:
-            return
-        self.closed = True
-        if self._timer is not None:
-            self._timer.cancel()
-            self._timer = None
-        if self._transport is not None:
-            self._transport.close()
-        if self._tlog is not None:
-            self._tlog.close()
-        close_core = getattr(self.core, "close", None)
-        if close_core is not None:
-            close_core()  # persists the signing timestamp
 
 
 class PymavlinkVehicleLink:
@@ -240,7 +72,7 @@ class PymavlinkVehicleLink:
         vehicle traffic (:mod:`companion.mavlink.signing`)."""
         if ardupilot_hold_mode not in ("LOITER", "BRAKE"):
             raise ValueError("ardupilot_hold_mode must be LOITER or BRAKE")
-        self._shell = _UdpShell(
+        self._shell = UdpShell(
             lambda now: MavlinkSession(now_s=now, system_id=system_id,
                                        component_id=component_id,
                                        vehicle_system_id=vehicle_system_id, signer=signer),
@@ -494,108 +326,3 @@ class PymavlinkVehicleLink:
         self._pulse.fire()
         await asyncio.sleep(0)  # let the transport finish closing
 
-
-class PymavlinkTargetSource:
-    """:class:`companion.link.interface.TargetSource`: a :class:`TargetSession` on a socket."""
-
-    def __init__(self, url: str, link: LinkSpec | None = None, *,
-                 origin: GeodeticOrigin | Sequence[float] | None = None,
-                 target_system_id: int | None = None, system_id: int = DEFAULT_SYSTEM_ID,
-                 component_id: int = COMPANION_COMPONENT_ID,
-                 tlog_path: str | Path | None = None, queue_size: int = 256,
-                 signer: Signer | None = None, peer_system_ids: Sequence[int] = ()) -> None:
-        """``origin`` and ``target_system_id`` default to those of ``link`` (a mission's
-        ``link`` block); one of the two ways must give them. ``signer`` signs the link
-        and requires signed target traffic; ``peer_system_ids``: the other vehicles
-        whose positions arrive here (synchronous arrival, :meth:`peers`)."""
-        if origin is None:
-            origin = link.origin if link is not None else None
-        if target_system_id is None:
-            target_system_id = link.target_system_id if link is not None else None
-        if origin is None or target_system_id is None:
-            raise ValueError("give a LinkSpec or both origin and target_system_id")
-        self._shell = _UdpShell(
-            lambda now: TargetSession(origin=origin, target_system_id=target_system_id,
-                                      now_s=now, system_id=system_id,
-                                      component_id=component_id, signer=signer,
-                                      peer_system_ids=peer_system_ids),
-            url, self._on_event, tlog_path)
-        self._pulse = Pulse()
-        self._latest: TargetMeasurement | None = None
-        self._seq = 0
-        self._queues: list[asyncio.Queue[TargetMeasurement | None]] = []
-        self._queue_size = queue_size
-
-    @property
-    def session(self) -> TargetSession:
-        core = self._shell.core
-        if not isinstance(core, TargetSession):
-            raise LinkError("CLOSED", "session", "call open() first")
-        return core
-
-    @property
-    def local_address(self) -> tuple[str, int]:
-        return self._shell.local_address
-
-    async def open(self) -> None:
-        """Bind the socket; measurements are collected from then on."""
-        await self._shell.open()
-
-    start = open  # the name companion.daemon.run uses
-
-    def _on_event(self, event: Event) -> None:
-        if isinstance(event, TargetMeasured):
-            self._latest = event.measurement
-            self._seq += 1
-            self._broadcast(event.measurement)
-            self._pulse.fire()
-
-    def _broadcast(self, item: TargetMeasurement | None) -> None:
-        for q in self._queues:
-            if q.full():  # a slow consumer loses the oldest, never blocks us
-                q.get_nowait()
-            q.put_nowait(item)
-
-    def latest_target(self) -> TargetMeasurement | None:
-        return self._latest
-
-    def peers(self) -> dict[int, TargetMeasurement]:
-        """The latest state of each peer vehicle, by system id (arrival time included)."""
-        core = self._shell.core
-        return dict(core.peers) if isinstance(core, TargetSession) else {}
-
-    async def wait_target(self, timeout_s: float) -> TargetMeasurement:
-        """The next measurement after the call."""
-        seq = self._seq
-        await self._pulse.wait_until(lambda: self._seq != seq, timeout_s, "wait_target()",
-                                     "target measurement")
-        assert self._latest is not None
-        return self._latest
-
-    async def measurements(self) -> AsyncIterator[TargetMeasurement]:
-        """Every measurement from now on (bounded queue, oldest dropped if slow).
-
-        Ends when the source is closed. Waiting for the next item is not bounded
-        here: bound it in the consumer (``asyncio.timeout`` around ``anext``).
-        """
-        q: asyncio.Queue[TargetMeasurement | None] = asyncio.Queue(self._queue_size)
-        self._queues.append(q)
-        try:
-            while not self._shell.closed:
-                item = await q.get()
-                if item is None:
-                    return
-                yield item
-        finally:
-            with contextlib.suppress(ValueError):
-                self._queues.remove(q)
-
-    def counters(self) -> dict[str, object]:
-        core = self._shell.core
-        return core.counters() if isinstance(core, TargetSession) else LinkCounters().as_dict()
-
-    async def close(self) -> None:
-        self._shell.close()
-        self._broadcast(None)
-        self._pulse.fire()
-        await asyncio.sleep(0)
