@@ -637,7 +637,7 @@ def test_vehicle_position_with_an_old_timestamp_is_not_used():
 def test_timesync_replies_later_than_the_limit_count_as_lost():
     """On a very slow link every reply comes after RTT_MAX_S: no round trip is
     reported, but the requests count as lost (the daemon then assumes the worst)."""
-    from companion.mavlink.session import RTT_MAX_S
+    from companion.mavlink.timesync import RTT_MAX_S
 
     s, peer, clock = connected_session()
     for _ in range(8):

@@ -247,7 +247,7 @@ def test_a_repeated_or_older_timestamp_never_replaces_a_newer_measurement():
 def test_time_boot_ms_wraps_forward_and_clocks_are_per_message():
     """GLOBAL_POSITION_INT's uint32 time_boot_ms wraps after 49.7 days: a step forward,
     not backwards. FOLLOW_TARGET's timestamp is another clock: interleaved, both kept."""
-    from companion.mavlink.session import UINT32_MS, StampOrder
+    from companion.mavlink.stamp_order import UINT32_MS, StampOrder
 
     order = StampOrder(UINT32_MS)
     stamps = [2**32 - 300, 2**32 - 200, 2**32 - 100, 60, 160, 260]
