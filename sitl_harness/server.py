@@ -1,9 +1,8 @@
 """The asyncio shell of the SITL harness (``parnav sitl``, ``docs/spec/cli.md``).
 
-It owns the two UDP sockets (vehicle and target, :mod:`sitl_harness.udp`), parses
-incoming datagrams with pymavlink's ``MAVLink.parse_buffer`` (``robust_parsing``, one
-parser per link, reset after a datagram that ends inside a frame so one truncated
-packet cannot swallow the next), feeds the sans-I/O cores
+It owns the two links (vehicle and target: :class:`~sitl_harness.wire.Wire`, a UDP
+socket of :mod:`sitl_harness.udp` with its parser, packer, signing and faults), feeds
+what they parse to the sans-I/O cores
 (:class:`~sitl_harness.autopilot.SimulatedAutopilot`,
 :class:`~sitl_harness.target_publisher.TargetPublisher`), packs their output with its
 own ``MAVLink`` instance per system (MAVLink 2) and passes every datagram, both ways,
@@ -14,7 +13,7 @@ bounded work per tick; their clock is ``loop.time()`` (monotonic) times ``time_s
 The mission is taken as an argument and read duck-typed
 (``companion.mission.model.Mission``): this package must not import ``companion``
 (``tests/test_architecture.py``); the CLI builds the mission, target trajectory and
-initial vehicle state and passes them in.
+initial vehicle state and passes them in, with :class:`~sitl_harness.options.SitlOptions`.
 
 Programmatic use::
 
@@ -30,16 +29,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import hashlib
 import heapq
-import hmac
 import json
-import math
 import signal
 import sys
-import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -47,216 +42,37 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from guidance.geodesy import GeodeticOrigin
 from sitl_harness.autopilot import AutopilotConfig, SimulatedAutopilot
 from sitl_harness.contact import ContactMonitor, occupancy_of
-from sitl_harness.faults import FaultConfig, FaultInjector, mavlink_message_id
+from sitl_harness.faults import FaultConfig
 from sitl_harness.models.measurement import MeasurementModel
 from sitl_harness.models.target import TargetTrajectory
 from sitl_harness.models.vehicle import VehicleState
-from sitl_harness.signing_clock import UNITS_PER_S, SigningClock, signing_now
+from sitl_harness.options import (
+    DEFAULT_MAX_ACCEL_M_S2,
+    DEFAULT_TIME_CONSTANT_S,
+    SitlOptions,
+    vehicle_dynamics,
+)
+from sitl_harness.signing_clock import SigningClock
 from sitl_harness.target_publisher import TargetPublisher, TargetPublisherConfig
-from sitl_harness.udp import Address, Endpoint, EndpointError, UdpLink, parse_url
+from sitl_harness.udp import Address, EndpointError, UdpLink, parse_url
+from sitl_harness.wire import MAX_BEHIND_S, Wire
 
-DEFAULT_TIME_CONSTANT_S = 0.3
-MAX_BEHIND_S = 60  # a signed packet more than a minute behind our clock: replayed
-DEFAULT_MAX_ACCEL_M_S2 = 8.0
+__all__ = [
+    "DEFAULT_MAX_ACCEL_M_S2",
+    "DEFAULT_TIME_CONSTANT_S",
+    "MAX_BEHIND_S",
+    "MAX_PENDING",
+    "Ready",
+    "SitlHarness",
+    "SitlOptions",
+    "run_sitl",
+    "sitl_command",
+    "tick_loop",
+]
+
 MAX_PENDING = 20_000  # delayed datagrams in flight (latency faults)
 
 Ready = asyncio.Event | Callable[["SitlHarness"], None] | None
-
-
-@dataclass(frozen=True)
-class SitlOptions:
-    """Harness settings; ``None`` dynamics take the mission's value when the file states
-    it (``vehicles[i].dynamics``) and otherwise the harness default (0.3 s, 8 m/s^2).
-    ``vehicle_index`` is the mission vehicle this harness simulates (a fleet runs one
-    harness per vehicle, :mod:`sitl_harness.fleet`)."""
-
-    autopilot: str = "px4"  # "px4" | "ardupilot"
-    vehicle_url: str = "udpout://127.0.0.1:14540"
-    target_url: str = "udpout://127.0.0.1:14560"
-    start: str = "air"  # "air" | "ground"
-    target_start: str = "offboard"  # "offboard" | "now"
-    faults: FaultConfig = field(default_factory=FaultConfig)
-    time_constant_s: float | None = None
-    max_accel_m_s2: float | None = None  # math.inf: unlimited
-    system_id: int = 1
-    target_system_id: int | None = None  # None: mission link.target_system_id
-    target_message: str = "follow_target"  # | "global_position_int"
-    tick_hz: float = 200.0
-    time_scale: float = 1.0
-    # MAVLink 2 signing of both wires: None takes the mission's link.signing_key;
-    # unsigned=True turns signing off whatever the mission says (tests of a bad peer)
-    signing_key: bytes | None = field(default=None, repr=False)
-    unsigned: bool = False
-    # where the outgoing signing timestamps persist across restarts (None: not kept)
-    signing_state: str | None = None
-    vehicle_index: int = 0
-
-    def __post_init__(self) -> None:
-        if self.autopilot not in ("px4", "ardupilot"):
-            raise ValueError(f"autopilot must be px4 or ardupilot, got {self.autopilot!r}")
-        if self.start not in ("air", "ground"):
-            raise ValueError(f"start must be air or ground, got {self.start!r}")
-        if self.target_start not in ("offboard", "now"):
-            raise ValueError(f"target_start must be offboard or now, got {self.target_start!r}")
-        if not (self.tick_hz > 0 and self.time_scale > 0):
-            raise ValueError("tick_hz and time_scale must be > 0")
-        parse_url(self.vehicle_url)
-        parse_url(self.target_url)
-        if self.signing_key is not None and len(self.signing_key) != 32:
-            raise ValueError("signing_key must be 32 bytes")
-
-    def key_for(self, mission: Any) -> bytes | None:
-        """The signing key the wires use (never printed)."""
-        if self.unsigned:
-            return None
-        return self.signing_key or getattr(mission.link, "signing_key", None)
-
-
-class _SigningParser(mavlink.MAVLink):
-    """pymavlink's parser with its signature check replaced by one that verifies the
-    signature *before* a stream's timestamp moves.
-
-    pymavlink's own ``check_signature`` stores the packet's timestamp first, so one
-    forged packet with a high timestamp would make the harness refuse the genuine
-    stream from then on. Here: the 48-bit signature must match
-    (``sha256(key + frame up to the timestamp)``), then the timestamp must be newer
-    than the stream's (link id, system, component) last and not more than a minute
-    behind the local clock. Each refusal's reason is queued in ``refusals``.
-    """
-
-    def __init__(self) -> None:
-        super().__init__(None, 0, 0)
-        self.refusals: list[str] = []
-
-    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
-        key = self.signing.secret_key
-        frame = bytes(msgbuf)
-        digest = hashlib.sha256(key + frame[:-6]).digest()[:6]
-        if not hmac.compare_digest(digest, frame[-6:]):
-            self.refusals.append("bad_signature")
-            return False
-        timestamp = int.from_bytes(frame[-12:-6], "little")
-        stream = (frame[-13], srcSystem, srcComponent)
-        last = self.signing.stream_timestamps.get(stream)
-        too_old = timestamp + MAX_BEHIND_S * UNITS_PER_S < signing_now(time.time())
-        if too_old or (last is not None and timestamp <= last):
-            self.refusals.append("replayed")
-            return False
-        self.signing.stream_timestamps[stream] = timestamp
-        self.signing.timestamp = max(self.signing.timestamp, timestamp)
-        return True
-
-
-def _is_signature_reject(msg: mavlink.MAVLink_message) -> bool:
-    return msg.get_type() == "BAD_DATA" and "signature" in str(getattr(msg, "reason", ""))
-
-
-def _dynamics(mission: Any, opts: SitlOptions) -> tuple[float, float | None]:
-    i = opts.vehicle_index
-    v = mission.vehicles[i]
-    given = getattr(mission, "given_keys", frozenset())
-    tau = opts.time_constant_s
-    if tau is None:
-        tau = (v.dynamics.time_constant_s if f"vehicles[{i}].dynamics.time_constant" in given
-               else DEFAULT_TIME_CONSTANT_S)
-    acc = opts.max_accel_m_s2
-    if acc is None:
-        acc = (v.dynamics.max_accel_m_s2 if f"vehicles[{i}].dynamics.max_accel" in given
-               else DEFAULT_MAX_ACCEL_M_S2)
-    if acc is not None and math.isinf(acc):
-        acc = None
-    return float(tau), acc
-
-
-class _Wire:
-    """One link: socket, parser, packer and the faults of each direction.
-
-    With a signing key the packer signs (timestamps from the harness's
-    :class:`~sitl_harness.signing_clock.SigningClock`, set before every packet) and the
-    parser (pymavlink's, with :class:`_SigningParser`'s check; no unsigned packet is
-    accepted) refuses what does not authenticate: it arrives as BAD_DATA and is
-    counted in ``auth_rejected``, split by kind in ``auth_rejected_by`` (``unsigned``,
-    ``bad_signature``, ``replayed``: the companion's ``rejected`` names).
-    """
-
-    def __init__(self, name: str, endpoint: Endpoint, system_id: int, component_id: int,
-                 faults: FaultConfig, stream_base: int, signing_key: bytes | None = None,
-                 clock: SigningClock | None = None) -> None:
-        self.name = name
-        self.endpoint = endpoint
-        self.udp: UdpLink | None = None
-        self._key = signing_key
-        self.packer = mavlink.MAVLink(None, system_id, component_id)
-        if signing_key is not None:
-            self.packer.signing.secret_key = signing_key
-            self.packer.signing.sign_outgoing = True
-            self.packer.signing.link_id = 0
-        self._clock = clock or SigningClock()
-        self.auth_rejected = 0
-        self.auth_rejected_by: dict[str, int] = {"unsigned": 0, "bad_signature": 0,
-                                                 "replayed": 0}
-        self.parser = self._new_parser()
-        self.fault_out = FaultInjector(faults, stream_base, mavlink_message_id)
-        self.fault_in = FaultInjector(faults, stream_base + 1, mavlink_message_id)
-        self.datagrams_in = 0
-        self.truncated = 0
-        self.parse_errors = 0
-
-    def _new_parser(self) -> mavlink.MAVLink:
-        p = _SigningParser() if self._key is not None else mavlink.MAVLink(None, 0, 0)
-        p.robust_parsing = True
-        if self._key is not None:
-            p.signing.secret_key = self._key
-            # new streams > 1 min behind our clock are refused
-            p.signing.timestamp = signing_now(time.time())
-            old = getattr(self, "parser", None)
-            if old is not None:  # keep the streams' last timestamps across a reset
-                p.signing.stream_timestamps = old.signing.stream_timestamps
-        return p
-
-    def parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
-        parser = self.parser
-        msgs = self._parse(data)
-        if self._key is not None:
-            refusals = iter(getattr(parser, "refusals", ()))
-            for m in msgs:
-                if _is_signature_reject(m):
-                    frame = bytes(getattr(m, "data", b"") or b"")
-                    signed = (len(frame) > 2 and frame[0] == mavlink.PROTOCOL_MARKER_V2
-                              and frame[2] & mavlink.MAVLINK_IFLAG_SIGNED)
-                    why = next(refusals, "bad_signature") if signed else "unsigned"
-                    self.auth_rejected += 1
-                    self.auth_rejected_by[why] += 1
-            if isinstance(parser, _SigningParser):
-                parser.refusals.clear()
-        return msgs
-
-    def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
-        self.datagrams_in += 1
-        try:
-            msgs = self.parser.parse_buffer(data) or []
-        except Exception:  # pymavlink can still raise on odd input; never let it out
-            self.parse_errors += 1
-            self.parser = self._new_parser()
-            return [mavlink.MAVLink_bad_data(bytearray(data), "parser error")]
-        if self.parser.buf_len() > 0:  # datagram ended inside a frame
-            self.truncated += 1
-            self.parser = self._new_parser()
-            msgs.append(mavlink.MAVLink_bad_data(bytearray(), "truncated datagram"))
-        return msgs
-
-    def pack(self, msg: mavlink.MAVLink_message, as_system: int | None = None) -> bytes:
-        if self._key is not None:
-            self.packer.signing.timestamp = self._clock.next()
-        own = self.packer.srcSystem
-        if as_system is not None:
-            self.packer.srcSystem = as_system
-        try:
-            buf = msg.pack(self.packer)
-        finally:
-            self.packer.srcSystem = own
-        self.packer.seq = (self.packer.seq + 1) % 256
-        return buf
 
 
 class SitlHarness:
@@ -268,7 +84,7 @@ class SitlHarness:
         self.mission = mission
         link = mission.link
         origin = GeodeticOrigin(*link.origin)
-        tau, acc = _dynamics(mission, o)
+        tau, acc = vehicle_dynamics(mission, o)
         occupancy = occupancy_of(mission)
         self.contact: ContactMonitor | None = None
         if occupancy is not None:
@@ -292,11 +108,11 @@ class SitlHarness:
         key = o.key_for(mission)
         self.signed = key is not None
         self.signing_clock = SigningClock(o.signing_state if self.signed else None)
-        self._vehicle = _Wire("vehicle", parse_url(o.vehicle_url), o.system_id, 1, o.faults, 0,
+        self._vehicle = Wire("vehicle", parse_url(o.vehicle_url), o.system_id, 1, o.faults, 0,
                               key, self.signing_clock)
-        self._target = _Wire("target", parse_url(o.target_url), target_id, 1, o.faults, 2, key,
+        self._target = Wire("target", parse_url(o.target_url), target_id, 1, o.faults, 2, key,
                              self.signing_clock)
-        self._pending: list[tuple[float, int, str, _Wire, bytes]] = []
+        self._pending: list[tuple[float, int, str, Wire, bytes]] = []
         self._seq = 0
         self._dropped_pending = 0
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -370,7 +186,7 @@ class SitlHarness:
         for msg in self.publisher.tick(sim):
             self._send(self._target, msg, wall_s)
 
-    def _on_datagram(self, wire: _Wire, data: bytes, addr: Address) -> None:
+    def _on_datagram(self, wire: Wire, data: bytes, addr: Address) -> None:
         assert self._loop is not None
         now = self._loop.time()
         for at, d in wire.fault_in.process(data, now):
@@ -382,7 +198,7 @@ class SitlHarness:
             for msg in self.autopilot.take_outgoing():
                 self._send(wire, msg, now)
 
-    def _feed(self, wire: _Wire, data: bytes, wall_s: float) -> None:
+    def _feed(self, wire: Wire, data: bytes, wall_s: float) -> None:
         sim = self.sim_time(wall_s)
         core = self.autopilot if wire is self._vehicle else self.publisher
         for msg in wire.parse(data):
@@ -393,7 +209,7 @@ class SitlHarness:
         wire, with this link's faults and signing: the fleet's router."""
         self._send(self._target, msg, wall_s, system_id)
 
-    def _send(self, wire: _Wire, msg: mavlink.MAVLink_message, wall_s: float,
+    def _send(self, wire: Wire, msg: mavlink.MAVLink_message, wall_s: float,
               as_system: int | None = None) -> None:
         for at, d in wire.fault_out.process(wire.pack(msg, as_system), wall_s):
             if at <= wall_s:
@@ -402,7 +218,7 @@ class SitlHarness:
             else:
                 self._push(at, "out", wire, d)
 
-    def _push(self, at: float, direction: str, wire: _Wire, data: bytes) -> None:
+    def _push(self, at: float, direction: str, wire: Wire, data: bytes) -> None:
         if len(self._pending) >= MAX_PENDING:
             self._dropped_pending += 1
             return
