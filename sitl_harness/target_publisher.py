@@ -32,13 +32,12 @@ from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from guidance.frames import enu_to_ned, ned_to_enu
 from guidance.geodesy import GeodeticOrigin
 from sitl_harness.models.measurement import Measurement, MeasurementModel
 from sitl_harness.models.target import TargetTrajectory
-
-Message = mavlink.MAVLink_message
 
 EST_POSITION, EST_VELOCITY, EST_ACCELERATION = 1, 2, 4
 HOLD_STREAM = 1  # measurement noise stream of the target waiting before t = 0
@@ -46,6 +45,9 @@ HOLD_STREAM = 1  # measurement noise stream of the target waiting before t = 0
 
 @dataclass(frozen=True)
 class TargetPublisherConfig:
+    """The target system's identity, message kind, engagement start, geodetic origin,
+    link dropouts and heartbeat."""
+
     system_id: int = 2
     component_id: int = 1
     message: str = "follow_target"  # "follow_target" | "global_position_int"
@@ -67,6 +69,8 @@ class TargetPublisherConfig:
 
 
 class TargetPublisher:
+    """The sans-I/O target system: :meth:`tick` returns the heartbeat and measurements due."""
+
     def __init__(self, trajectory: TargetTrajectory, measurement: MeasurementModel,
                  config: TargetPublisherConfig | None = None) -> None:
         self.config = config or TargetPublisherConfig()
@@ -127,7 +131,8 @@ class TargetPublisher:
 
     def tick(self, now_s: float) -> list[Message]:
         """Heartbeat when due and the newest measurement not yet sent (bounded work)."""
-        if self._started_s is None:
+        started = self._started_s
+        if started is None:
             return []
         if now_s + 1e-9 >= self._hb_due:
             self._queue(mavlink.MAVLink_heartbeat_message(
@@ -137,25 +142,27 @@ class TargetPublisher:
             self._hb_due += self.config.heartbeat_interval_s
             if self._hb_due <= now_s:  # late tick: no burst of heartbeats
                 self._hb_due = now_s + self.config.heartbeat_interval_s
-        t = self.engagement_time(now_s)
-        if t is None:
-            self._tick_waiting(now_s)
-        elif t >= 0.0:
-            self._tick_engaged(t)
+        engaged = self._engaged_s
+        if engaged is None:
+            self._tick_waiting(now_s, started)
+        else:
+            t = now_s - engaged  # engagement time
+            if t >= 0.0:
+                self._tick_engaged(t, engaged, started)
         out, self._outbox = self._outbox, []
         return out
 
-    def _tick_waiting(self, now_s: float) -> None:
-        n = self.measurement.index_at(now_s - self._started_s)
+    def _tick_waiting(self, now_s: float, started_s: float) -> None:
+        n = self.measurement.index_at(now_s - started_s)
         if n <= self._last_hold_n:
             return
         self._last_hold_n = n
-        t_sample = self._started_s + self.measurement.time_of(n)
+        t_sample = started_s + self.measurement.time_of(n)
         m = self.measurement.observe(n, math.nan, self.trajectory.p_at(0), np.zeros(3),
                                      stream=HOLD_STREAM)  # t_s NaN: before t = 0
-        self._publish(m, np.zeros(3), t_sample)
+        self._publish(m, np.zeros(3), t_sample, started_s)
 
-    def _tick_engaged(self, t: float) -> None:
+    def _tick_engaged(self, t: float, engaged_s: float, started_s: float) -> None:
         n = self.measurement.index_at(t)
         if self._last_n is not None and n <= self._last_n:
             return
@@ -168,7 +175,7 @@ class TargetPublisher:
         if m is None:
             self._counters["dropout_skipped"] += 1
             return
-        self._publish(m, self._acceleration(t_n), self._engaged_s + t_n)
+        self._publish(m, self._acceleration(t_n), engaged_s + t_n, started_s)
 
     def _acceleration(self, t_s: float) -> np.ndarray:
         """Mean acceleration around the step holding ``t_s`` (velocities are per step)."""
@@ -179,12 +186,13 @@ class TargetPublisher:
         return (self.trajectory.v_at(k + 1) - self.trajectory.v_at(k - 1)) / (2.0 * Ts)
 
     # ------------------------------------------------------------------ output
-    def _publish(self, m: Measurement, a_enu: np.ndarray, t_sample_s: float) -> None:
+    def _publish(self, m: Measurement, a_enu: np.ndarray, t_sample_s: float,
+                 started_s: float) -> None:
         o = self.config.origin
         lat, lon, alt = o.ned_to_geodetic(enu_to_ned(m.p_enu_m))
         lat_e7, lon_e7 = round(lat * 1e7), round(lon * 1e7)
         v_ned = enu_to_ned(m.v_enu_m_s)
-        ms = max(round((t_sample_s - self._started_s) * 1000.0), 0)
+        ms = max(round((t_sample_s - started_s) * 1000.0), 0)
         if self.config.message == "follow_target":
             cov_ned = np.abs(enu_to_ned(m.position_cov_diag_m2))  # a permutation of axes
             msg = mavlink.MAVLink_follow_target_message(

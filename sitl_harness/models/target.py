@@ -25,6 +25,8 @@ AngleFn = Callable[[np.ndarray, np.ndarray], np.ndarray | float]
 
 
 class TargetTrajectory:
+    """The target's positions ``p[k]`` at ``t = k Ts`` (ENU), computed on demand."""
+
     def __init__(
         self,
         p0_m: np.ndarray,
@@ -55,7 +57,7 @@ class TargetTrajectory:
         n_new = max(n_steps, 2 * have, 64) - have
         k = np.arange(have, have + n_new, dtype=float)
         if self._waypoints is not None:
-            p_new = self._polyline(self.speed_m_s * (k + 1) * self.Ts)
+            p_new = self._polyline(self._waypoints, self.speed_m_s * (k + 1) * self.Ts)
         else:
             t = k * self.Ts
             mu = np.broadcast_to(self._mu_fn(k, t), k.shape)
@@ -67,8 +69,9 @@ class TargetTrajectory:
             p_new = self._p[-1] + self.Ts * np.cumsum(v, axis=0)
         self._p = np.vstack([self._p, p_new])
 
-    def _polyline(self, s: np.ndarray) -> np.ndarray:
-        w = self._waypoints
+    @staticmethod
+    def _polyline(w: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Points at arc lengths ``s`` along the polyline through ``w`` (held at its end)."""
         seg = np.diff(w, axis=0)
         seg_len = np.linalg.norm(seg, axis=1)
         cum = np.concatenate([[0.0], np.cumsum(seg_len)])
