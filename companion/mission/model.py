@@ -2,7 +2,8 @@
 
 Everything here is already converted to the internal convention: positions and
 bounds in the paper's ENU frame (z up, see ``guidance.frames``), SI units, radians.
-The loader (``companion.mission.loader``) is the only producer of these objects.
+The loader (``companion.mission.loader``, through ``companion.mission.building``) is
+the only producer of these objects.
 """
 
 from __future__ import annotations
@@ -154,7 +155,8 @@ class Mission:
         """MAVLink system id of each vehicle over MAVLink: 1, 2, 3, ... in file order,
         skipping ``link.target_system_id`` (the format has no per-vehicle id key; one
         vehicle is system 1, as an autopilot's default)."""
-        ids, n = [], 1
+        ids: list[int] = []
+        n = 1
         while len(ids) < len(self.vehicles):
             if n != self.link.target_system_id:
                 ids.append(n)
