@@ -187,7 +187,6 @@ class CommandMixin(ModeMixin):
         if at is not None:
             self._outbox.insert(at, self._outbox.pop())
 
-
     # ================================================================ small requests
     def _on_timesync(self, msg: Message, now_s: float) -> None:
         if msg.tc1 == 0:
