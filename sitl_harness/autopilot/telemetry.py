@@ -38,7 +38,6 @@ class TelemetryMixin(AutopilotState):
             due += interval
             self._due[mid] = due if due > now_s else now_s + interval
 
-
     def _boot_ms(self) -> int:
         t, boot = self._clock_times()
         return iround((t - boot) * 1000.0) & 0xFFFFFFFF
