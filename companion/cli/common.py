@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_OK", "EXIT_RUNTIME", "BadInput", "Parser"]
 
@@ -26,7 +27,7 @@ class BadInput(Exception):
 class Parser(argparse.ArgumentParser):
     """argparse with exit 2 and a ``parnav: error:`` line for a bad flag."""
 
-    def error(self, message: str) -> None:  # argparse's own exit code is 2 as well
+    def error(self, message: str) -> NoReturn:  # argparse's own exit code is 2 as well
         self.print_usage(sys.stderr)
         print(f"parnav: error: {message}", file=sys.stderr)
         raise SystemExit(EXIT_BAD_INPUT)

@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from importlib import metadata
 from pathlib import Path
 from typing import TextIO
 
@@ -28,6 +29,7 @@ from companion.navigation.world import occupancy_for
 from companion.sim.csv_log import write_csv_log
 from companion.sim.offline import SimulationResult, simulate
 from companion.sim.plot import plot_results
+from obstacles.occupancy import OccupancyMap
 from sitl_harness.faults import FaultConfig
 from sitl_harness.server import SitlOptions, sitl_command
 from sitl_harness.udp import EndpointError, parse_url
@@ -42,8 +44,18 @@ def _law_list(text: str) -> list[str]:
     return laws
 
 
+def version_text() -> str:
+    """What ``parnav --version`` prints: ``parnav <version>`` of the installed distribution."""
+    try:
+        return f"parnav {metadata.version('parnav')}"
+    except metadata.PackageNotFoundError:  # imported from a source tree, not installed
+        return "parnav (not installed: unknown version)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="parnav", description="3-D parallel-navigation interception for drones.")
+    p.add_argument("--version", action="version", version=version_text(),
+                   help="print parnav and its version, and exit")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     v = sub.add_parser("validate", help="check a mission file")
@@ -115,14 +127,15 @@ def _load(path: Path) -> Mission:
         raise BadInput([str(p) for p in exc.problems]) from None
 
 
-def _run(mission: Mission, law: str | None, occupancy=None) -> SimulationResult:
+def _run(mission: Mission, law: str | None,
+         occupancy: OccupancyMap | None = None) -> SimulationResult:
     try:
         return simulate(mission, law=law, occupancy=occupancy)
     except MissionInputError as exc:
         raise BadInput([f"{mission.source or mission.name}: {exc}"]) from None
 
 
-def _occupancy(mission: Mission):
+def _occupancy(mission: Mission) -> OccupancyMap | None:
     """The mission's occupied-cell map, built once per command (None without one)."""
     try:
         return occupancy_for(mission)

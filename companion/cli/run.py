@@ -19,7 +19,11 @@ import json
 import signal
 import socket
 import sys
+from collections.abc import Awaitable, Callable
 from pathlib import Path
+from typing import Any, TextIO, TypeVar
+
+import numpy as np
 
 from companion.daemon.run import RunConfig, RunReport, run_companion
 from companion.mission.model import Mission
@@ -31,6 +35,8 @@ from sitl_harness.fleet import run_fleet
 from sitl_harness.server import SitlOptions, run_sitl
 
 DEMO_MISSION = Path(__file__).resolve().parents[2] / "config" / "missions" / "demo.yaml"
+
+_T = TypeVar("_T")
 
 
 def add_run_parsers(sub: argparse._SubParsersAction) -> None:
@@ -68,13 +74,13 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def _print_report(report: RunReport, out) -> None:
+def _print_report(report: RunReport, out: TextIO) -> None:
     s = report.summary()
     v = s["vehicles"][0]
     link = s["link"]
     t, t_star = v["time_s"], v["oracle_time_s"]
 
-    def fmt(x, spec=".2f"):
+    def fmt(x: float | None, spec: str = ".2f") -> str:
         return "-" if x is None else format(x, spec)
 
     print(f"{'vehicle':<10} {'law':<10} {'intercepted':<11} {'time_s':>8} {'miss_m':>7} "
@@ -87,7 +93,8 @@ def _print_report(report: RunReport, out) -> None:
           f"{link['latency_ms']['p99']} ms; failsafes {link['failsafes'] or 'none'}", file=out)
 
 
-async def _run_with_signals(coro_factory) -> RunReport:
+async def _run_with_signals(coro_factory: Callable[[asyncio.Event], Awaitable[_T]]) -> _T:
+    """Await ``coro_factory(stop)`` with SIGINT / SIGTERM setting ``stop``."""
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -130,14 +137,15 @@ def cmd_run(args: argparse.Namespace, mission: Mission) -> int:
 
 async def demo_engagement(mission: Mission, *, autopilot: str = "px4",
                           backend: str = "pymavlink", log_dir: Path | None = None,
-                          faults=None, stop: asyncio.Event | None = None,
+                          faults: FaultConfig | None = None,
+                          stop: asyncio.Event | None = None,
                           rate_hz: float | None = None,
-                          on_harness=None, start: str = "air",
+                          on_harness: Callable[[Any], None] | None = None, start: str = "air",
                           takeoff_alt_m: float | None = None,
                           signing_state_path: Path | str | None = "default",
                           harness_signing_key: bytes | None = None,
                           harness_unsigned: bool = False,
-                          connect_timeout_s: float = 30.0) -> tuple[RunReport, dict]:
+                          connect_timeout_s: float = 30.0) -> tuple[RunReport, dict[str, Any]]:
     """Harness + companion on free loopback ports, in this event loop.
 
     ``on_harness(harness)`` is called once the harness's sockets are open (tests use it
@@ -151,7 +159,7 @@ async def demo_engagement(mission: Mission, *, autopilot: str = "px4",
     init = initial_state(mission.vehicles[0], traj.p_at(0))
     ready, sitl_stop = asyncio.Event(), asyncio.Event()
 
-    def harness_ready(harness) -> None:
+    def harness_ready(harness: Any) -> None:
         if on_harness is not None:
             on_harness(harness)
         ready.set()
@@ -175,6 +183,7 @@ async def demo_engagement(mission: Mission, *, autopilot: str = "px4",
         report = await run_companion(cfg, stop)
     finally:
         sitl_stop.set()
+        harness_summary: dict[str, Any] | None
         try:
             harness_summary = await asyncio.wait_for(sitl, 10.0)
         except Exception:
@@ -184,11 +193,11 @@ async def demo_engagement(mission: Mission, *, autopilot: str = "px4",
 
 
 async def demo_fleet_engagement(mission: Mission, *, autopilot: str = "px4",
-                                log_dir: Path | None = None, faults=None,
+                                log_dir: Path | None = None, faults: FaultConfig | None = None,
                                 stop: asyncio.Event | None = None,
                                 rate_hz: float | None = None,
                                 connect_timeout_s: float = 30.0,
-                                ) -> tuple[list[RunReport], dict]:
+                                ) -> tuple[list[RunReport], dict[str, Any]]:
     """A fleet harness (one simulated vehicle per mission vehicle, each its own system
     id and ports, :mod:`sitl_harness.fleet`) and one companion per vehicle, all in this
     event loop on loopback. With ``arrival: synchronous`` the companions plan a common
@@ -224,7 +233,7 @@ async def demo_fleet_engagement(mission: Mission, *, autopilot: str = "px4",
     return reports, summary
 
 
-def fleet_summary(reports: list[RunReport]) -> dict:
+def fleet_summary(reports: list[RunReport]) -> dict[str, Any]:
     """One run-schema object for a fleet: every vehicle, the links pooled (sums, the
     worst latency percentiles, all failsafes) and the arrival spread on the loop clock."""
     parts = [r.summary() for r in reports]
@@ -289,8 +298,6 @@ def _demo_fleet(args: argparse.Namespace, mission: Mission, out: Path) -> int:
 
 
 def _plot_report(report: RunReport, mission: Mission, png: Path) -> None:
-    import numpy as np
-
     run = VehicleRun(name=report.vehicle_name, law=report.law,
                      intercepted=report.intercepted, time_s=report.time_s,
                      intercept_point_m=report.intercept_point_enu,

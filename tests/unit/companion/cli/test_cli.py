@@ -6,6 +6,7 @@ import csv
 import json
 import subprocess
 import sys
+from importlib import metadata
 from pathlib import Path
 
 import jsonschema
@@ -186,6 +187,13 @@ def test_synchronous_arrival_with_one_vehicle_is_independent_arrival(tmp_path):
 def test_help_for_every_subcommand():
     for sub in ("validate", "simulate", "compare"):
         assert "usage" in run(sub, "--help").stdout
+
+
+def test_version_prints_the_installed_distribution_version(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out == f"parnav {metadata.version('parnav')}\n"
 
 
 def test_run_refuses_a_vehicle_name_the_mission_does_not_have():
