@@ -3,8 +3,8 @@
 Both cut the plan into chunks of consecutive seeds of one grid point and hand each
 chunk to :func:`run_chunk`, which rebuilds the point's mission from its raw mapping
 (cached per worker process), flies the seeds with the lockstep engine or one by one
-with :func:`companion.campaign.plan.fly` and returns the outcomes in seed order. A run's
-result depends only on (mission, overrides, seed), never on which worker, in which
+with :func:`companion.campaign.outcome.fly` and returns the outcomes in seed order. A
+run's result depends only on (mission, overrides, seed), never on which worker, in which
 chunk or in which order it ran, so both backends give identical per-run results for
 the same seeds (tested).
 
@@ -31,6 +31,7 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
+from types import ModuleType
 
 from companion.campaign.lockstep import fly_batch
 from companion.campaign.outcome import RunOutcomes, fly
@@ -39,6 +40,7 @@ from companion.campaign.result import CampaignResult
 from companion.mission.model import Mission
 from companion.navigation.scenario import MissionInputError, target_path
 from companion.navigation.world import occupancy_for
+from obstacles.occupancy import OccupancyMap
 
 BACKENDS = ("local", "ray")
 CHUNK_MAX = 16
@@ -48,7 +50,7 @@ LOCKSTEP_CHUNK_MAX = 256
 LOCKSTEP_MIN_RUNS = 4
 Progress = Callable[[int], None]  # called with the number of runs just finished
 
-_CACHE: dict[str, tuple[Mission, object]] = {}
+_CACHE: dict[str, tuple[Mission, OccupancyMap | None]] = {}
 _CACHE_MAX = 16
 
 
@@ -59,7 +61,7 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def _built(point: PointSpec) -> tuple[Mission, object]:
+def _built(point: PointSpec) -> tuple[Mission, OccupancyMap | None]:
     """The point's mission and occupancy map, built once per worker process."""
     hit = _CACHE.get(point.fingerprint)
     if hit is not None:
@@ -273,7 +275,7 @@ def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None 
     return collect.result("local", time.perf_counter() - t0)
 
 
-def _ray_results(plan: CampaignPlan, todo: list[Chunk], ray,
+def _ray_results(plan: CampaignPlan, todo: list[Chunk], ray: ModuleType,
                  ) -> Iterator[tuple[Chunk, tuple]]:
     remote = ray.remote(num_cpus=1, max_retries=1)(run_chunk)
     pending = {remote.remote(*_task(plan, c), c.lockstep): c for c in todo}

@@ -17,6 +17,7 @@ import numpy as np
 
 from companion.mission.model import Mission
 from companion.sim.offline import simulate
+from obstacles.occupancy import OccupancyMap
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,8 @@ def with_seed(mission: Mission, seed: int) -> Mission:
     return replace(mission, target=replace(tg, measurement=replace(tg.measurement, seed=seed)))
 
 
-def fly(mission: Mission, seed: int, occupancy=None) -> tuple[VehicleOutcome, ...]:
+def fly(mission: Mission, seed: int,
+        occupancy: OccupancyMap | None = None) -> tuple[VehicleOutcome, ...]:
     """One run: the offline simulator on ``mission`` with measurement seed ``seed``."""
     res = simulate(with_seed(mission, seed), record=False, occupancy=occupancy)
     return tuple(

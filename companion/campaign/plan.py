@@ -14,14 +14,16 @@ a path starting with a vehicle key (``guidance.N``, ``limits.v_max``, ``speed``)
 is shorthand for ``vehicles[*]...``: every vehicle. Only scalar values are set.
 
 The result of a run depends only on (mission text, overrides, seed): the backends
-(``companion.campaign.backends``) fly it wherever they like, with :func:`fly` or
-the lockstep engine (:mod:`companion.campaign.lockstep`, the same numbers to round-off,
-and bit for bit whatever the chunk). This module has no I/O beyond building missions.
+(``companion.campaign.backends``) fly it wherever they like, with
+:func:`companion.campaign.outcome.fly` or the lockstep engine
+(:mod:`companion.campaign.lockstep`, the same numbers to round-off, and bit for bit
+whatever the chunk). This module has no I/O beyond building missions.
 """
 
 from __future__ import annotations
 
 import copy
+import difflib
 import hashlib
 import itertools
 import json
@@ -106,8 +108,6 @@ def _schema_leaf(parts: Sequence[KeyPart]) -> str | None:
             if node.get("type") != "object" or props is None:
                 return f"{here} has no key {part!r}"
             if part not in props:
-                import difflib
-
                 close = difflib.get_close_matches(part, list(props), n=1)
                 hint = f" (did you mean {close[0]!r}?)" if close else ""
                 return f"unknown key {part!r}{hint}"
@@ -205,7 +205,9 @@ class Sweep:
 
 def _split_values(text: str) -> list[str]:
     """Split on commas outside parentheses (``min(a, b)`` stays one expression)."""
-    out, depth, cur = [], 0, []
+    out: list[str] = []
+    cur: list[str] = []
+    depth = 0
     for ch in text:
         if ch == "," and depth == 0:
             out.append("".join(cur))

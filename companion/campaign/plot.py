@@ -8,6 +8,7 @@ one step histogram per grid point (the first ten; the rest pooled as "other").
 from __future__ import annotations
 
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -16,7 +17,7 @@ from companion.campaign.result import CampaignResult
 MAX_SERIES = 10
 
 
-def _pyplot():
+def _pyplot() -> ModuleType:
     """matplotlib's pyplot on the Agg backend (no display), imported only when a figure
     is drawn: the command line starts without it."""
     import matplotlib
