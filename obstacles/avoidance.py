@@ -43,6 +43,7 @@ import itertools
 import math
 import time
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
@@ -50,7 +51,21 @@ from guidance.frames import direction
 from guidance.limits import FlightState, RateLimits, apply_limits, at_standstill
 from obstacles.occupancy import OccupancyMap
 
-ACTIONS = ("clear", "avoid", "brake", "escape", "trapped")
+
+class GuardAction(StrEnum):
+    """What the guard did with a step (:class:`GuardDecision`); the values are the
+    strings of the logs and reports. ``NONE``: the step had no guard (no map)."""
+
+    NONE = "none"
+    CLEAR = "clear"
+    AVOID = "avoid"
+    BRAKE = "brake"
+    ESCAPE = "escape"
+    TRAPPED = "trapped"
+
+
+ACTIONS: tuple[GuardAction, ...] = (GuardAction.CLEAR, GuardAction.AVOID, GuardAction.BRAKE,
+                                    GuardAction.ESCAPE, GuardAction.TRAPPED)
 SIDE_WEIGHT = 0.02  # keep sliding the way the last avoidance went (no dithering at a wall)
 LATERAL_WEIGHT = 0.0  # > 0 slides slowly along walls (tried 0.2: more dead ends)
 CLEAR_CHECKS = 32  # candidates tried for a step clear ahead, best ranked first
@@ -80,9 +95,11 @@ class GuardConfig:
 
     ``radius_m``: body radius + ``map.safety_margin``. ``stop_time_s``: flight time
     added to each check so the vehicle can still stop (about three time constants of
-    its velocity lag; 0 for the paper's ideal vehicle). ``lagged``: check the lag fan
-    between the flown velocity and the setpoint. ``n_angle``: candidates per angle axis
-    within the rate limits; ``n_sphere``: directions tried when the angles are free.
+    its velocity lag; 0 for the paper's ideal vehicle); what a link adds on top of it
+    is measured while flying and given to each step (``extra_stop_s``). ``lagged``:
+    check the lag fan between the flown velocity and the setpoint. ``n_angle``:
+    candidates per angle axis within the rate limits; ``n_sphere``: directions tried
+    when the angles are free.
     """
 
     radius_m: float
@@ -112,7 +129,7 @@ class GuardDecision:
     ``checked``: candidates tried."""
 
     flight: FlightState
-    action: str
+    action: GuardAction
     checked: int
 
     @property
@@ -130,18 +147,23 @@ class Guard:
         self._side: np.ndarray | None = None  # unit direction of the last avoidance
         self._floor_m = float(np.asarray(occupancy.bounds_m, dtype=float)[0, 2])
 
+    def stop_time_s(self, extra_stop_s: float = 0.0) -> float:
+        """The stop time of this step: the configured one plus ``extra_stop_s``, what
+        the link adds (measured by the caller, e.g. the daemon's round trip)."""
+        return self.config.stop_time_s + extra_stop_s
+
     def step_is_free(self, p_m: np.ndarray, v_flown: np.ndarray, v_sp: np.ndarray,
-                     Ts: float, ahead_s: float = 0.0) -> bool:
+                     Ts: float, ahead_s: float = 0.0, extra_stop_s: float = 0.0) -> bool:
         """Is the swept volume of one step and the stop margin after it free, and the
         setpoint's ray for ``ahead_s`` more seconds (capped at the detection range)?
 
         Ideal vehicle: one capsule along ``v_sp``. Lagged vehicle: the path while the
-        setpoint is held for ``T = Ts + stop_time_s`` lies in the triangle
+        setpoint is held for ``T = Ts + stop time`` (:meth:`stop_time_s`) lies in the triangle
         ``p + a v_sp + b v_flown`` (``a, b >= 0``, ``a + b <= T``), covered by a fan of
         inflated capsules (module notes); then the ray along ``v_sp``."""
         cfg, occ = self.config, self.map
         r = cfg.radius_m
-        T = Ts + cfg.stop_time_s
+        T = Ts + self.stop_time_s(extra_stop_s)
         speed = float(np.linalg.norm(v_sp))
         reach_s = T + ahead_s
         if speed * reach_s > cfg.detection_range_m:
@@ -184,12 +206,12 @@ class Guard:
         map is blank beyond them, as the docs/spec/mission-format.md default bounds intend."""
         return bool(p_m[2] >= self._floor_m)
 
-    def ahead_s(self, limits: RateLimits) -> float:
+    def ahead_s(self, limits: RateLimits, extra_stop_s: float = 0.0) -> float:
         """How far ahead a step should be clear to turn away in time: a quarter turn at
         the slower of M1, M2 (0 when turns are instant), and at least the stop time."""
         m = min(limits.M1_rad_s, limits.M2_rad_s)
         turn = 0.0 if math.isinf(m) or m <= 0.0 else (math.pi / 2) / m
-        return max(turn, self.config.stop_time_s)
+        return max(turn, self.stop_time_s(extra_stop_s))
 
     def _candidates(self, prev: FlightState, proposed: FlightState, limits: RateLimits,
                     Ts: float, toward: np.ndarray) -> list[FlightState]:
@@ -222,18 +244,21 @@ class Guard:
 
     def step(self, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightState,
              proposed: FlightState, limits: RateLimits, Ts: float,
-             target_p_m: np.ndarray) -> GuardDecision:
-        return guard_step(self, p_m, v_flown, prev, proposed, limits, Ts, target_p_m)
+             target_p_m: np.ndarray, extra_stop_s: float = 0.0) -> GuardDecision:
+        return guard_step(self, p_m, v_flown, prev, proposed, limits, Ts, target_p_m,
+                          extra_stop_s)
 
 
 def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightState,
                proposed: FlightState, limits: RateLimits, Ts: float,
-               target_p_m: np.ndarray) -> GuardDecision:
+               target_p_m: np.ndarray, extra_stop_s: float = 0.0) -> GuardDecision:
     """Check the proposed (already rate-limited) setpoint; replace it if it collides.
 
     ``prev``: the flight state the limiter started from (the last setpoint);
     ``v_flown``: the vehicle's actual velocity (for the lag fan); ``target_p_m``: the
-    estimated target position (closing speed is measured toward it).
+    estimated target position (closing speed is measured toward it);
+    ``extra_stop_s``: stop time this step adds to the configured one (the link's
+    measured delay, :meth:`Guard.stop_time_s`).
 
     Two tiers: a step is *safe* when its own swept volume and the stop margin are free
     (only safe steps are ever returned, except ``trapped``); it is *clear* when it is
@@ -245,9 +270,9 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
                 else time.perf_counter() + guard.config.time_budget_s)
     p_m = np.asarray(p_m, dtype=float)
     v_flown = np.asarray(v_flown, dtype=float)
-    ahead = guard.ahead_s(limits)
-    if guard.step_is_free(p_m, v_flown, proposed.velocity, Ts, ahead):
-        return GuardDecision(proposed, "clear", 1)
+    ahead = guard.ahead_s(limits, extra_stop_s)
+    if guard.step_is_free(p_m, v_flown, proposed.velocity, Ts, ahead, extra_stop_s):
+        return GuardDecision(proposed, GuardAction.CLEAR, 1)
 
     occ, cfg = guard.map, guard.config
     los = np.asarray(target_p_m, dtype=float) - p_m
@@ -261,16 +286,7 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
     brake = cands[-1]
     best, checked = None, 1
     if inside:
-        best_score = -math.inf
-        for f in cands:
-            if best is not None and time.perf_counter() > deadline:
-                break  # out of time: the best escape so far
-            v = f.velocity
-            score = occ.clearance_m(p_m + v * Ts, max_range_m=cfg.detection_range_m)
-            if math.isinf(score):
-                score = cfg.detection_range_m + float(v @ toward) * Ts
-            if score > best_score:
-                best, best_score = f, score
+        best = _best_escape(guard, cands, p_m, toward, Ts, deadline)
         checked += len(cands)
     else:
         # rank by the score a candidate would have (closing speed toward the target,
@@ -296,16 +312,34 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
                 if time.perf_counter() > deadline:
                     break  # out of time: the brake, uncertified ("trapped")
                 checked += 1
-                if guard.step_is_free(p_m, v_flown, f.velocity, Ts, look):
+                if guard.step_is_free(p_m, v_flown, f.velocity, Ts, look, extra_stop_s):
                     best = f
                     break
             if best is not None or time.perf_counter() > deadline:
                 break
     if best is not None and inside:
-        return GuardDecision(best, "escape", checked)
+        return GuardDecision(best, GuardAction.ESCAPE, checked)
     if best is brake:
-        return GuardDecision(brake, "brake", checked)
+        return GuardDecision(brake, GuardAction.BRAKE, checked)
     if best is not None:
         guard._side = best.velocity / max(best.v_m_s, 1e-12)
-        return GuardDecision(best, "avoid", checked)
-    return GuardDecision(brake, "trapped", checked)
+        return GuardDecision(best, GuardAction.AVOID, checked)
+    return GuardDecision(brake, GuardAction.TRAPPED, checked)
+
+
+def _best_escape(guard: Guard, cands: list[FlightState], p_m: np.ndarray,
+                 toward: np.ndarray, Ts: float, deadline: float) -> FlightState | None:
+    """Inside the margin: the candidate whose step ends with the most clearance (beyond
+    the detection range: the most closing speed); the best so far when time runs out."""
+    occ, cfg = guard.map, guard.config
+    best, best_score = None, -math.inf
+    for f in cands:
+        if best is not None and time.perf_counter() > deadline:
+            break  # out of time: the best escape so far
+        v = f.velocity
+        score = occ.clearance_m(p_m + v * Ts, max_range_m=cfg.detection_range_m)
+        if math.isinf(score):
+            score = cfg.detection_range_m + float(v @ toward) * Ts
+        if score > best_score:
+            best, best_score = f, score
+    return best

@@ -85,7 +85,9 @@ class Navigator:
                 # between measurements: extrapolate the posterior (microseconds, not
                 # the IMM's mixing and two filter predictions); covariance held
                 return predict(self.last_estimate, t_s)
-            return self.estimator.estimate(max(t_s, self.estimator.t_s))
+            filter_t_s = self.estimator.t_s
+            assert filter_t_s is not None  # it has accepted a measurement
+            return self.estimator.estimate(max(t_s, filter_t_s))
         return predict(self.last_estimate, t_s)
 
     @property
@@ -107,8 +109,12 @@ class Navigator:
 
     def step(self, k: int, t_s: float, p_enu_m: np.ndarray, flight: FlightState,
              estimate: TargetEstimate, v_flown: np.ndarray | None = None,
-             speed_m_s: float | None = None) -> NavStep:
-        s = nav_step(k, t_s, p_enu_m, flight, estimate, self.params, v_flown, speed_m_s)
+             speed_m_s: float | None = None, extra_stop_s: float = 0.0) -> NavStep:
+        """One :func:`~companion.navigation.step.nav_step` from this navigator's state;
+        its setpoint's flight state becomes the limiter's next reference.
+        ``extra_stop_s``: the guard's stop time added by the link this step."""
+        s = nav_step(k, t_s, p_enu_m, flight, estimate, self.params, v_flown, speed_m_s,
+                     extra_stop_s)
         self.last_step = s
         self._flight = s.flight
         return s

@@ -21,7 +21,7 @@ from guidance.frames import M_IL, los_angles
 from guidance.law import Engagement, GuidanceLaw
 from guidance.limits import FlightState, LimitFlags, RateLimits, apply_limits
 from guidance.parallel import ParallelNavigation
-from obstacles.avoidance import Guard
+from obstacles.avoidance import Guard, GuardAction
 
 _ZERO3 = np.zeros((3, 3))
 
@@ -62,7 +62,7 @@ class NavStep:
     xi_L_dot: float  # rad/s
     vartheta_L_dot: float  # rad/s
     C_LOS: np.ndarray | None = None  # 2x2 covariance of (xi_L, vartheta_L), eqs 39-48 corrected
-    guard_action: str = "none"  # obstacles.avoidance ACTIONS, "none" without a map
+    guard_action: GuardAction = GuardAction.NONE  # what the guard did; NONE without a map
     geofence: bool = False  # the step would have left the geofence: braked instead
 
 
@@ -140,23 +140,27 @@ def nav_step(
     params: NavParams,
     v_flown: np.ndarray | None = None,
     speed_m_s: float | None = None,
+    extra_stop_s: float = 0.0,
 ) -> NavStep:
     """Compute the next velocity setpoint for one vehicle.
 
     ``flight`` is the last setpoint's flight state (the limiter's reference);
     ``v_flown`` the vehicle's actual velocity where it lags the setpoint (the guard's
     lag fan), default ``flight.velocity``; ``speed_m_s`` replaces the commanded speed
-    for this step (the synchronous-arrival plan, :mod:`guidance.arrival`). The
+    for this step (the synchronous-arrival plan, :mod:`guidance.arrival`);
+    ``extra_stop_s`` the stop time the link adds this step (measured by the daemon,
+    :meth:`obstacles.avoidance.Guard.stop_time_s`; 0 offline). The
     collision guard, when the mission has a map, is the last stage: no setpoint whose
     swept step touches an occupied cell leaves this function (docs/spec/guidance-math.md §13)."""
     v_V = flight.velocity
     eng = engagement(k, t_s, p_V, flight, target, params, speed_m_s)
     cmd = params.law.command(eng)
     new_flight, flags = apply_limits(flight, cmd.v_cmd, params.limits, params.Ts)
-    guard_action = "none"
+    guard_action = GuardAction.NONE
     if params.guard is not None:
         decision = params.guard.step(p_V, v_V if v_flown is None else v_flown, flight,
-                                     new_flight, params.limits, params.Ts, target.p_m)
+                                     new_flight, params.limits, params.Ts, target.p_m,
+                                     extra_stop_s)
         new_flight, guard_action = decision.flight, decision.action
     fenced = False
     if params.fence_m is not None and leaves_fence(p_V, new_flight.velocity, params.Ts,

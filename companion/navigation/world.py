@@ -28,6 +28,7 @@ def stop_time_s(vehicle: VehicleSpec) -> float:
     dyn = vehicle.dynamics
     t = STOP_TIME_CONSTANTS * dyn.time_constant_s
     if dyn.max_accel_m_s2 is not None and dyn.max_accel_m_s2 > 0.0:
+        assert vehicle.limits is not None  # the loader fills every vehicle's limits
         t = max(t, vehicle.limits.v_max_m_s / dyn.max_accel_m_s2)
     return t
 
