@@ -15,7 +15,9 @@ call advances every run. It calls the batch forms of the same stages:
   literal Table 1 branches through their twin ``table1_velocity_batch``);
 * eq (3): :func:`guidance.limits.apply_limits_batch`;
 * the vehicle model: :func:`sitl_harness.models.vehicle.advance_batch`;
-* capture within the step: :func:`guidance.intercept.step_approach_batch`.
+* the score (capture within the step, miss distance):
+  :class:`companion.navigation.scoring.EngagementScoreBatch`, the twin of the
+  simulator's :class:`~companion.navigation.scoring.EngagementScore`.
 
 The result of a run is the one-engagement simulator's to round-off (tested seed by
 seed) and does not depend on which other seeds share its chunk.
@@ -32,22 +34,22 @@ caller re-flies it with :func:`companion.campaign.plan.fly`.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from companion.campaign.outcome import RunOutcomes, VehicleOutcome
-from companion.mission.model import Mission, TargetSpec
+from companion.mission.model import Mission, TargetSpec, VehicleSpec
 from companion.navigation.scenario import initial_state, target_path
-from companion.navigation.step import leaves_fence, nav_params
+from companion.navigation.scoring import EngagementScoreBatch
+from companion.navigation.step import NavParams, leaves_fence, nav_params
 from estimation.batch_tracker import BatchIMMTracker
 from estimation.target_estimate import PerfectMeasurementBatch
-from guidance.intercept import step_approach_batch
 from guidance.law import Engagement
 from guidance.limits import FlightBatch, apply_limits_batch
 from guidance.oracle import oracle_time_piecewise
 from sitl_harness.models.measurement import BLOCK, MeasurementModel, noise_block
-from sitl_harness.models.vehicle import VehicleDynamics, advance_batch
+from sitl_harness.models.vehicle import VehicleDynamics, VehicleState, advance_batch
 
 
 def batch_reason(mission: Mission) -> str | None:
@@ -75,6 +77,9 @@ class _Noise:
         return self._draws[:, i, :]
 
 
+Motion = tuple[np.ndarray, MeasurementModel, list[int]]  # a target path, its sensor, its rows
+
+
 def fly_batch(mission: Mission, seeds: Sequence[int],
               targets: Sequence[TargetSpec] | None = None) -> list[RunOutcomes | None]:
     """Fly ``mission`` once per measurement seed, in lockstep; per seed the vehicles'
@@ -88,14 +93,38 @@ def fly_batch(mission: Mission, seeds: Sequence[int],
     if why is not None:
         raise ValueError(f"the lockstep engine cannot fly this mission: {why}")
     S = len(seeds)
-    Ts = mission.sample_time_s
-    R = mission.capture_radius_m
-    meas = mission.target.measurement
     if targets is not None and len(targets) != S:
         raise ValueError(f"{len(targets)} targets for {S} seeds")
-    # each distinct target motion: its path, sensor and the rows that fly against it
-    motions: dict[int, tuple[np.ndarray, MeasurementModel, list[int]]] = {}
+    K, motions, p_G = _target_motions(mission, S, targets)
+    feed = _TargetFeed(mission, seeds, [(sensor, np.array(rows)) for _, sensor, rows in motions],
+                       p_G)
+    fleet = [_VehicleBatch.start(mission, spec, motions, p_G) for spec in mission.vehicles]
+    Ts = mission.sample_time_s
+    for k in range(K):
+        active = [f.active(feed.diverted) for f in fleet]
+        run_active = np.any(active, axis=0)
+        if not run_active.any():
+            break
+        t = k * Ts
+        dt = min(Ts, mission.max_time_s - t)
+        est, where_est = feed.estimates(t, run_active)
+        p_G_end = p_G[k] + dt * ((p_G[k + 1] - p_G[k]) / Ts)
+        for f, act in zip(fleet, active, strict=True):
+            rows = np.flatnonzero(act & ~feed.diverted)
+            if rows.size:
+                f.step(k, t, dt, rows, est, where_est[rows], p_G[k, rows], p_G_end[rows])
+    return [None if feed.diverted[s] else tuple(f.outcome(s) for f in fleet)
+            for s in range(S)]
+
+
+def _target_motions(mission: Mission, S: int, targets: Sequence[TargetSpec] | None,
+                    ) -> tuple[int, list[Motion], np.ndarray]:
+    """The step count, each distinct target motion (its path, sensor and the rows that
+    fly against it) and every row's target path stacked, (K + 1, S, 3)."""
+    meas = mission.target.measurement
+    motions: dict[int, Motion] = {}
     row_motion = []
+    K = 0
     for s in range(S):
         tg = mission.target if targets is None else targets[s]
         if id(tg) not in motions:
@@ -104,129 +133,149 @@ def fly_batch(mission: Mission, seeds: Sequence[int],
             motions[id(tg)] = (path, MeasurementModel(meas, traj), [])
         motions[id(tg)][2].append(s)
         row_motion.append(id(tg))
-    groups = [(sensor, np.array(rows)) for _, sensor, rows in motions.values()]
-    p_G = np.stack([motions[m][0] for m in row_motion], axis=1)  # (K + 1, S, 3)
-    sensor = groups[0][0]  # the sample times and dropouts are every row's
-    noise = _Noise(seeds)
-    sp, sv = sensor.position_sigma_m, sensor.velocity_sigma_m_s
-    # as Navigator.measure: a zero variance (an exact sensor) takes the tracker's floor
-    R_p = np.full(3, sp * sp) if sp * sp > 0.0 else None
-    # as make_estimator(exact=True): the pass-through for the default perfect measurement
-    perfect = meas.is_perfect
-    tracker = (PerfectMeasurementBatch(S) if perfect
-               else BatchIMMTracker.from_measurement_spec(meas, S))
-    diverted = np.zeros(S, dtype=bool) if perfect else tracker.diverted
-    fence = None if mission.geofence is None else mission.geofence.bounds_m
+    p_G = np.stack([motions[m][0] for m in row_motion], axis=1)
+    return K, list(motions.values()), p_G
 
-    V = len(mission.vehicles)
-    params, dyns = [], []
-    oracles = np.zeros((V, S))
-    p = np.zeros((V, S, 3))
-    v = np.zeros((V, S, 3))
-    flights: list[FlightBatch] = []
-    intercepted = np.zeros((V, S), dtype=bool)
-    ended = np.zeros((V, S), dtype=bool)
-    time_s = np.full((V, S), np.nan)
-    miss = np.zeros((V, S))
-    for j, spec in enumerate(mission.vehicles):
-        params.append(nav_params(spec, Ts, fence_m=fence, los_covariance=False))
-        dyns.append(VehicleDynamics(spec.limits, spec.dynamics.time_constant_s,
-                                    spec.dynamics.max_accel_m_s2))
-        starts = []
-        for path, _, rows in motions.values():
+
+class _TargetFeed:
+    """The target measurements of every row and their tracker: the batch form of the
+    simulator's sensor and :class:`~companion.navigation.navigator.Navigator`."""
+
+    def __init__(self, mission: Mission, seeds: Sequence[int],
+                 groups: list[tuple[MeasurementModel, np.ndarray]], p_G: np.ndarray) -> None:
+        meas = mission.target.measurement
+        S = len(seeds)
+        self.groups, self.p_G = groups, p_G
+        self.sensor = groups[0][0]  # the sample times and dropouts are every row's
+        self.noise = _Noise(seeds)
+        sp = self.sensor.position_sigma_m
+        # as Navigator.measure: a zero variance (an exact sensor) takes the tracker's floor
+        self.R_p = np.full(3, sp * sp) if sp * sp > 0.0 else None
+        # as make_estimator(exact=True): the pass-through for the default perfect measurement
+        self.perfect: PerfectMeasurementBatch | None = None
+        self.imm: BatchIMMTracker | None = None
+        if meas.is_perfect:
+            self.perfect = PerfectMeasurementBatch(S)
+            self.diverted = np.zeros(S, dtype=bool)
+        else:
+            self.imm = BatchIMMTracker.from_measurement_spec(meas, S)
+            self.diverted = self.imm.diverted
+        self.last_sample = -1
+
+    def estimates(self, t_s: float, run_active: np.ndarray,
+                  ) -> tuple[tuple[np.ndarray, ...] | None, np.ndarray]:
+        """Fuse the samples taken up to ``t_s`` into the active rows; the estimates at
+        ``t_s`` of the rows seen so far and, per row, its index in them (-1: none)."""
+        n_now = self.sensor.index_at(t_s)
+        for n in range(self.last_sample + 1, n_now + 1):
+            if self.sensor.truth(n) is None:  # a dropout (every row's)
+                continue
+            t_n, p_true, v_true = _truths(self.groups, n, self.p_G)
+            if self.perfect is not None:  # sigma 0: the observation is the truth
+                self.perfect.update(t_n, p_true, v_true, run_active)
+                continue
+            assert self.imm is not None
+            w = self.noise(n)  # as MeasurementModel.observe, every seed's draws
+            sp, sv = self.sensor.position_sigma_m, self.sensor.velocity_sigma_m_s
+            self.imm.update(t_n, p_true + sp * w[:, :3], v_true + sv * w[:, 3:], self.R_p,
+                            run_active)
+        self.last_sample = max(self.last_sample, n_now)
+        initialised = (self.perfect.seen if self.perfect is not None
+                       else self.imm.initialised if self.imm is not None else None)
+        assert initialised is not None
+        seen_rows = np.flatnonzero(run_active & initialised & ~self.diverted)
+        where_est = np.full(run_active.shape[0], -1)
+        where_est[seen_rows] = np.arange(seen_rows.size)
+        if not seen_rows.size:
+            return None, where_est
+        tracker = self.perfect if self.perfect is not None else self.imm
+        assert tracker is not None
+        return tuple(tracker.estimate(t_s, seen_rows)), where_est
+
+
+@dataclass
+class _VehicleBatch:
+    """One mission vehicle over every row: its step parameters and model, the rows'
+    states and their score."""
+
+    name: str
+    params: NavParams
+    dyn: VehicleDynamics
+    oracles: np.ndarray  # (S,), NaN: no oracle time
+    p: np.ndarray  # (S, 3)
+    v: np.ndarray  # (S, 3)
+    flights: FlightBatch
+    ended: np.ndarray  # (S,) bool: a failsafe (the geofence) ended the run
+    score: EngagementScoreBatch
+
+    @classmethod
+    def start(cls, mission: Mission, spec: VehicleSpec, motions: list[Motion],
+              p_G: np.ndarray) -> _VehicleBatch:
+        S = p_G.shape[1]
+        Ts, R = mission.sample_time_s, mission.capture_radius_m
+        assert spec.limits is not None  # the loader fills every vehicle's limits
+        fence = None if mission.geofence is None else mission.geofence.bounds_m
+        oracles = np.zeros(S)
+        states: dict[int, VehicleState] = {}
+        for path, _, rows in motions:
             state = initial_state(spec, path[0])  # heading toward this target's start
-            starts += [(r, state) for r in rows]
+            states.update((r, state) for r in rows)
             t_star = oracle_time_piecewise(path, Ts, spec.position_m, spec.limits.v_max_m_s,
                                            R, mission.max_time_s)
-            oracles[j, rows] = np.nan if t_star is None else t_star
-        by_row = dict(starts)
-        states = [by_row[r] for r in range(S)]
-        p[j] = spec.position_m
-        v[j] = np.stack([st.v_m_s for st in states])
-        flights.append(FlightBatch.stack([st.flight for st in states]))
-        d0 = np.linalg.norm(p_G[0] - spec.position_m, axis=-1)
-        miss[j] = d0
-        intercepted[j] = d0 <= R
-        time_s[j, d0 <= R] = 0.0
+            oracles[rows] = np.nan if t_star is None else t_star
+        by_row = [states[r] for r in range(S)]
+        return cls(spec.name, nav_params(spec, Ts, fence_m=fence, los_covariance=False),
+                   VehicleDynamics(spec.limits, spec.dynamics.time_constant_s,
+                                   spec.dynamics.max_accel_m_s2),
+                   oracles, np.broadcast_to(spec.position_m, (S, 3)).copy(),
+                   np.stack([st.v_m_s for st in by_row]),
+                   FlightBatch.stack([st.flight for st in by_row]), np.zeros(S, dtype=bool),
+                   EngagementScoreBatch.begin(p_G[0] - spec.position_m, R))
 
-    last_sample = -1
-    for k in range(K):
-        active = ~intercepted & ~ended & ~diverted[None, :]
-        run_active = active.any(axis=0)
-        if not run_active.any():
-            break
-        t = k * Ts
-        dt = min(Ts, mission.max_time_s - t)
-        n_now = sensor.index_at(t)
-        for n in range(last_sample + 1, n_now + 1):
-            if sensor.truth(n) is None:  # a dropout (every row's)
-                continue
-            t_n, p_true, v_true = _truths(groups, n, p_G)
-            if perfect:  # sigma 0: the observation is the truth
-                tracker.update(t_n, p_true, v_true, run_active)
-                continue
-            w = noise(n)  # as MeasurementModel.observe, every seed's draws
-            tracker.update(t_n, p_true + sp * w[:, :3], v_true + sv * w[:, 3:], R_p,
-                           run_active)
-        last_sample = max(last_sample, n_now)
-        initialised = tracker.seen if perfect else tracker.initialised
-        seen_rows = np.flatnonzero(run_active & initialised & ~diverted)
-        est = tracker.estimate(t, seen_rows) if seen_rows.size else None
-        where_est = np.full(S, -1)
-        where_est[seen_rows] = np.arange(seen_rows.size)
-        p_G_end = p_G[k] + dt * ((p_G[k + 1] - p_G[k]) / Ts)
-        for j in range(V):
-            rows = np.flatnonzero(active[j] & ~diverted)
-            if rows.size == 0:
-                continue
-            prm = params[j]
-            fl = flights[j].take(rows)
-            v_sp = fl.velocity  # nothing seen yet: fly on as before
-            e_idx = where_est[rows]
-            has = e_idx >= 0
-            fenced = np.zeros(rows.size, dtype=bool)
-            if est is not None and has.any():
-                sel = e_idx[has]
-                fl_e = fl.take(np.flatnonzero(has))
-                eng = Engagement(p_V=p[j, rows[has]], v_V=fl_e.velocity, p_G=est[0][sel],
-                                 v_G=est[1][sel], a_G=est[2][sel], speed_m_s=prm.speed_m_s,
-                                 Ts=Ts, k=k, t_s=t)
-                v_cmd, _ = prm.law.command_batch(eng)
-                new_fl, _ = apply_limits_batch(fl_e, v_cmd, prm.limits, Ts)
-                v_new = new_fl.velocity
-                if prm.fence_m is not None:  # would leave the geofence: brake, then end
-                    leave = leaves_fence(p[j, rows[has]], v_new, Ts, prm.fence_m)
-                    if leave.any():
-                        braked, _ = apply_limits_batch(fl_e, np.zeros_like(v_cmd),
-                                                       prm.limits, Ts)
-                        v_new = np.where(leave[:, None], braked.velocity, v_new)
-                        fenced[has] = leave
-                v_sp = v_sp.copy()
-                v_sp[has] = v_new
-            p0 = p[j, rows]
-            p1, v1, fl1 = advance_batch(p0, v[j, rows], fl, v_sp, dt, dyns[j])
-            closest, capture = step_approach_batch(p_G[k, rows] - p0, p_G_end[rows] - p1,
-                                                   dt, R)
-            miss[j, rows] = np.fmin(miss[j, rows], closest)  # as min(): a NaN never wins
-            hit = ~np.isnan(capture)
-            intercepted[j, rows[hit]] = True
-            time_s[j, rows[hit]] = t + capture[hit]
-            ended[j, rows[fenced]] = True
-            p[j, rows], v[j, rows] = p1, v1
-            flights[j] = flights[j].put(rows, fl1)
+    def active(self, diverted: np.ndarray) -> np.ndarray:
+        return ~self.score.intercepted & ~self.ended & ~diverted
 
-    out: list[RunOutcomes | None] = []
-    for s in range(S):
-        if diverted[s]:
-            out.append(None)
-            continue
-        out.append(tuple(
-            VehicleOutcome(spec.name, bool(intercepted[j, s]),
-                           None if np.isnan(time_s[j, s]) else float(time_s[j, s]),
-                           float(miss[j, s]),
-                           None if np.isnan(oracles[j, s]) else float(oracles[j, s]), 0)
-            for j, spec in enumerate(mission.vehicles)))
-    return out
+    def step(self, k: int, t: float, dt: float, rows: np.ndarray,
+             est: tuple[np.ndarray, ...] | None, e_idx: np.ndarray, p_G0: np.ndarray,
+             p_G1: np.ndarray) -> None:
+        """One step of the rows ``rows``: guidance where they have an estimate (row
+        ``rows[i]``'s is ``est[.][e_idx[i]]``), eq (3), the fence, the model, the score."""
+        prm, Ts = self.params, self.params.Ts
+        fl = self.flights.take(rows)
+        v_sp = fl.velocity  # nothing seen yet: fly on as before
+        has = e_idx >= 0
+        fenced = np.zeros(rows.size, dtype=bool)
+        if est is not None and has.any():
+            sel = e_idx[has]
+            fl_e = fl.take(np.flatnonzero(has))
+            eng = Engagement(p_V=self.p[rows[has]], v_V=fl_e.velocity, p_G=est[0][sel],
+                             v_G=est[1][sel], a_G=est[2][sel], speed_m_s=prm.speed_m_s,
+                             Ts=Ts, k=k, t_s=t)
+            v_cmd, _ = prm.law.command_batch(eng)
+            new_fl, _ = apply_limits_batch(fl_e, v_cmd, prm.limits, Ts)
+            v_new = new_fl.velocity
+            if prm.fence_m is not None:  # would leave the geofence: brake, then end
+                leave = np.asarray(leaves_fence(self.p[rows[has]], v_new, Ts, prm.fence_m))
+                if leave.any():
+                    braked, _ = apply_limits_batch(fl_e, np.zeros_like(v_cmd), prm.limits, Ts)
+                    v_new = np.where(leave[:, None], braked.velocity, v_new)
+                    fenced[has] = leave
+            v_sp = v_sp.copy()
+            v_sp[has] = v_new
+        p0 = self.p[rows]
+        p1, v1, fl1 = advance_batch(p0, self.v[rows], fl, v_sp, dt, self.dyn)
+        self.score.advance(rows, t, dt, p_G0 - p0, p_G1 - p1)
+        self.ended[rows[fenced]] = True
+        self.p[rows], self.v[rows] = p1, v1
+        self.flights = self.flights.put(rows, fl1)
+
+    def outcome(self, s: int) -> VehicleOutcome:
+        """Row ``s``'s outcome, as :func:`companion.campaign.outcome.fly` gives it."""
+        t_s, oracle = self.score.time_s[s], self.oracles[s]
+        return VehicleOutcome(self.name, bool(self.score.intercepted[s]),
+                              None if np.isnan(t_s) else float(t_s),
+                              float(self.score.miss_distance_m[s]),
+                              None if np.isnan(oracle) else float(oracle), 0)
 
 
 def _truths(groups: list[tuple[MeasurementModel, np.ndarray]], n: int, p_G: np.ndarray,
@@ -239,7 +288,9 @@ def _truths(groups: list[tuple[MeasurementModel, np.ndarray]], n: int, p_G: np.n
     S = p_G.shape[1]
     sensor = groups[0][0]
     if len(groups) == 1:
-        t_n, p_true, v_true = sensor.truth(n)
+        truth = sensor.truth(n)
+        assert truth is not None  # the caller skips dropouts
+        t_n, p_true, v_true = truth
         return t_n, np.broadcast_to(p_true, (S, 3)), np.broadcast_to(v_true, (S, 3))
     t_n = sensor.time_of(n)
     Ts = sensor.trajectory.Ts

@@ -43,6 +43,7 @@ def write_csv_log(result: SimulationResult, path: Path) -> int:
                 if step.target.P is not None:
                     sig = np.sqrt(np.abs(np.diag(step.target.P)[:3]))
                     sig = sig[[1, 0, 2]] if result.mission.frame == "ned" else sig
+                    assert step.C_LOS is not None  # a recorded step with P has its C_LOS
                     s_los = np.sqrt(np.abs(np.diag(step.C_LOS)))
                     unc = [*(f"{x:.6f}" for x in sig), *(f"{x:.9f}" for x in s_los)]
                 else:

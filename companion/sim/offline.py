@@ -13,18 +13,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from companion.mission.model import Mission
+from companion.mission.model import Mission, VehicleSpec
 from companion.navigation.navigator import Navigator, make_estimator
+from companion.navigation.outcomes import Failsafe, geofence_failsafe
 from companion.navigation.scenario import (
     check_supported,
     initial_state,
     target_path,
 )
+from companion.navigation.scoring import EngagementScore
 from companion.navigation.step import NavStep, arrival_entry, nav_params
-from companion.navigation.world import body_contact, guard_for, occupancy_for
+from companion.navigation.world import guard_for, occupancy_for
+from estimation.target_estimate import TargetEstimate
 from guidance.arrival import SynchronousPlanner
-from guidance.intercept import step_approach
 from guidance.oracle import oracle_time_piecewise
+from obstacles.avoidance import GuardAction
+from obstacles.occupancy import OccupancyMap
 from sitl_harness.models.measurement import MeasurementModel
 from sitl_harness.models.target import TargetTrajectory
 from sitl_harness.models.vehicle import VehicleDynamics, VehicleState, advance
@@ -45,7 +49,7 @@ class VehicleRun:
     infeasible_steps: int = 0
     steps: list[NavStep] = field(default_factory=list)
     guard_actions: dict[str, int] = field(default_factory=dict)
-    ended: str | None = None  # a failsafe that ended the run (e.g. "geofence_hold")
+    ended: Failsafe | None = None  # a failsafe that ended the run (e.g. "geofence_hold")
     positions_m: list[np.ndarray] = field(default_factory=list)  # true, ENU, one per step + 1
 
     def summary(self) -> dict:
@@ -87,6 +91,22 @@ class SimulationResult:
         }
 
 
+@dataclass
+class _Flight:
+    """One vehicle in flight: its record, true state, navigator, model and score."""
+
+    spec: VehicleSpec
+    run: VehicleRun
+    state: VehicleState
+    nav: Navigator
+    dyn: VehicleDynamics
+    score: EngagementScore
+
+    @property
+    def active(self) -> bool:
+        return not self.score.intercepted and self.run.ended is None
+
+
 def simulate(mission: Mission, law: str | None = None, record: bool = True,
              estimator: str = "auto", occupancy=None) -> SimulationResult:
     """Run the whole engagement; ``law`` overrides every vehicle's guidance law;
@@ -95,35 +115,9 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
     ``occupancy``: a prebuilt map of the mission's obstacles (default: built here)."""
     check_supported(mission)
     Ts = mission.sample_time_s
-    R = mission.capture_radius_m
     K, traj, p_G = target_path(mission)
-
-    runs: list[VehicleRun] = []
-    states: list[VehicleState] = []
-    navigators: list[Navigator] = []
-    dyns = []
     occ = occupancy_for(mission) if occupancy is None else occupancy
-    for v in mission.vehicles:
-        fence = None if mission.geofence is None else mission.geofence.bounds_m
-        p = nav_params(v, Ts, law, guard=guard_for(mission, v, occ), fence_m=fence,
-                       los_covariance=record)
-        navigators.append(Navigator(p, make_estimator(mission.target.measurement, exact=True,
-                                                         kind=estimator)))
-        dyns.append(VehicleDynamics(v.limits, v.dynamics.time_constant_s,
-                                    v.dynamics.max_accel_m_s2))
-        states.append(initial_state(v, p_G[0]))
-        run = VehicleRun(name=v.name, law=p.law.name)
-        if occ is not None:
-            run.min_clearance_m = body_contact(occ, v.radius_m, v.position_m, v.position_m)[1]
-        run.oracle_time_s = oracle_time_piecewise(
-            p_G, Ts, v.position_m, v.limits.v_max_m_s, R, mission.max_time_s)
-        run.positions_m.append(v.position_m.copy())
-        d0 = float(np.linalg.norm(p_G[0] - v.position_m))
-        run.miss_distance_m = d0
-        if d0 <= R:
-            run.intercepted, run.time_s = True, 0.0
-            run.intercept_point_m = v.position_m.copy()
-        runs.append(run)
+    flights = [_start(mission, v, p_G, law, occ, record, estimator) for v in mission.vehicles]
 
     # the same measurement model as the SITL target publisher: rate, noise, dropouts
     sensor = MeasurementModel(mission.target.measurement, traj)
@@ -131,61 +125,89 @@ def simulate(mission: Mission, law: str | None = None, record: bool = True,
     last_sample = -1
     n_flown = 0
     for k in range(K):
-        active = [i for i, r in enumerate(runs) if not r.intercepted and r.ended is None]
+        active = [i for i, f in enumerate(flights) if f.active]
         if not active:
             break
         t = k * Ts
-        v_G = (p_G[k + 1] - p_G[k]) / Ts
-        dt = min(Ts, mission.max_time_s - t)
         n_flown = k + 1
         # every sample taken since the last step, in order (None inside a dropout)
         n_now = sensor.index_at(t)
         samples = [m for n in range(last_sample + 1, n_now + 1)
                    if (m := sensor.measure(n)) is not None]
         last_sample = max(last_sample, n_now)
-        estimates = {}
+        estimates = {i: _measured(flights[i].nav, samples, t) for i in active}
+        speeds = ({} if planner is None else synchronous_speeds(
+            planner, k, t, [f.state for f in flights], [f.nav for f in flights], estimates))
         for i in active:
-            for sample in samples:
-                navigators[i].measure(sample.t_s, sample.p_enu_m, sample.v_enu_m_s,
-                                      sample.position_cov_diag_m2)
-            estimates[i] = navigators[i].estimate_at(t)
-        speeds = (synchronous_speeds(planner, k, t, states, navigators, estimates)
-                  if planner is not None else {})
-        for i in active:
-            run, state, nav, estimate = runs[i], states[i], navigators[i], estimates[i]
-            if estimate is None:  # nothing seen yet: fly on as before
-                new_state = advance(state, state.flight.velocity, dt, dyns[i])
-            else:
-                step = nav.step(k, t, state.p_m, state.flight, estimate, state.v_m_s,
-                                speeds.get(i))
-                new_state = advance(state, step.v_setpoint, dt, dyns[i])
-                run.infeasible_steps += not step.feasible
-                if step.geofence:  # the fence action ends this vehicle's engagement
-                    run.ended = f"geofence_{mission.geofence.action}"
-                if step.guard_action != "none":
-                    run.guard_actions[step.guard_action] = (
-                        run.guard_actions.get(step.guard_action, 0) + 1)
-                if record:
-                    run.steps.append(step)
-            p_G_end = p_G[k] + dt * v_G
-            approach = step_approach(p_G[k] - state.p_m, p_G_end - new_state.p_m, dt, R)
-            run.miss_distance_m = min(run.miss_distance_m, approach.closest_m)
-            if approach.capture_s is not None:
-                s = approach.capture_s
-                frac = s / dt
-                p_hit = state.p_m + frac * (new_state.p_m - state.p_m)
-                run.path_length_m += float(np.linalg.norm(p_hit - state.p_m))
-                run.intercepted, run.time_s = True, t + s
-                run.intercept_point_m = p_hit
-                run.positions_m.append(p_hit)
-            else:
-                run.path_length_m += float(np.linalg.norm(new_state.p_m - state.p_m))
-                run.positions_m.append(new_state.p_m.copy())
-            if occ is not None:
-                _contact(run, occ, mission.vehicles[i].radius_m, state.p_m, run.positions_m[-1])
-            states[i] = new_state
-    label = law or _common_law(runs)
-    return SimulationResult(mission, label, runs, traj, n_flown)
+            _fly_step(mission, flights[i], k, p_G, estimates[i], speeds.get(i), record)
+    runs = [_finished(f) for f in flights]
+    return SimulationResult(mission, law or _common_law(runs), runs, traj, n_flown)
+
+
+def _start(mission: Mission, v: VehicleSpec, p_G: np.ndarray, law: str | None,
+           occ: OccupancyMap | None, record: bool, estimator: str) -> _Flight:
+    """A vehicle at its start: navigator, vehicle model, oracle time and first score."""
+    Ts, R = mission.sample_time_s, mission.capture_radius_m
+    assert v.limits is not None  # the loader fills every vehicle's limits
+    fence = None if mission.geofence is None else mission.geofence.bounds_m
+    p = nav_params(v, Ts, law, guard=guard_for(mission, v, occ), fence_m=fence,
+                   los_covariance=record)
+    nav = Navigator(p, make_estimator(mission.target.measurement, exact=True, kind=estimator))
+    dyn = VehicleDynamics(v.limits, v.dynamics.time_constant_s, v.dynamics.max_accel_m_s2)
+    run = VehicleRun(name=v.name, law=p.law.name)
+    run.oracle_time_s = oracle_time_piecewise(
+        p_G, Ts, v.position_m, v.limits.v_max_m_s, R, mission.max_time_s)
+    run.positions_m.append(v.position_m.copy())
+    score = EngagementScore(R, occ, v.radius_m)
+    score.begin(v.position_m, p_G[0] - v.position_m, capture_time_s=0.0)
+    return _Flight(v, run, initial_state(v, p_G[0]), nav, dyn, score)
+
+
+def _measured(nav: Navigator, samples: list, t_s: float) -> TargetEstimate | None:
+    """Feed the step's new target samples to the navigator; its estimate at ``t_s``."""
+    for sample in samples:
+        nav.measure(sample.t_s, sample.p_enu_m, sample.v_enu_m_s, sample.position_cov_diag_m2)
+    return nav.estimate_at(t_s)
+
+
+def _fly_step(mission: Mission, f: _Flight, k: int, p_G: np.ndarray,
+              estimate: TargetEstimate | None, speed: float | None, record: bool) -> None:
+    """One step of one vehicle: navigation, the vehicle model, then the score."""
+    Ts = mission.sample_time_s
+    t = k * Ts
+    dt = min(Ts, mission.max_time_s - t)
+    state, run = f.state, f.run
+    if estimate is None:  # nothing seen yet: fly on as before
+        new_state = advance(state, state.flight.velocity, dt, f.dyn)
+    else:
+        step = f.nav.step(k, t, state.p_m, state.flight, estimate, state.v_m_s, speed)
+        new_state = advance(state, step.v_setpoint, dt, f.dyn)
+        run.infeasible_steps += not step.feasible
+        if step.geofence:  # the fence action ends this vehicle's engagement
+            assert mission.geofence is not None
+            run.ended = geofence_failsafe(mission.geofence.action)
+        if step.guard_action != GuardAction.NONE:
+            run.guard_actions[step.guard_action] = (
+                run.guard_actions.get(step.guard_action, 0) + 1)
+        if record:
+            run.steps.append(step)
+    v_G = (p_G[k + 1] - p_G[k]) / Ts
+    p_G_end = p_G[k] + dt * v_G
+    scored = f.score.advance(t, dt, state.p_m, new_state.p_m, p_G[k] - state.p_m,
+                             p_G_end - new_state.p_m)
+    run.positions_m.append(scored.end_m if scored.capture_s is not None
+                           else new_state.p_m.copy())
+    f.state = new_state
+
+
+def _finished(f: _Flight) -> VehicleRun:
+    """The vehicle's record with its score."""
+    run, score = f.run, f.score
+    run.intercepted, run.time_s = score.intercepted, score.time_s
+    run.miss_distance_m, run.path_length_m = score.miss_distance_m, score.path_length_m
+    run.collisions, run.min_clearance_m = score.collisions, score.min_clearance_m
+    run.intercept_point_m = score.intercept_point_m
+    return run
 
 
 def synchronous_speeds(planner: SynchronousPlanner, k: int, t_s: float,
@@ -199,15 +221,6 @@ def synchronous_speeds(planner: SynchronousPlanner, k: int, t_s: float,
                                             estimates[i], navigators[i].params)
                               for i in ids])
     return dict(zip(ids, plan.speeds_m_s, strict=True))
-
-
-def _contact(run: VehicleRun, occ, radius_m: float, p0: np.ndarray, p1: np.ndarray) -> None:
-    """Collisions (docs/spec/cli.md: steps whose true swept body touched an occupied cell) and
-    minimum clearance (body surface to the nearest occupied cell, m)."""
-    hit, c = body_contact(occ, radius_m, p0, p1)
-    run.collisions += hit
-    if run.min_clearance_m is None or c < run.min_clearance_m:
-        run.min_clearance_m = c
 
 
 def _common_law(runs: list[VehicleRun]) -> str:

@@ -47,6 +47,7 @@ def _draw_uncertainty(ax, res: SimulationResult, conv, n_ellipsoids: int = 12) -
             label="target estimate (3σ ellipsoids)")
     flip = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])
     for s in steps[:: max(1, len(steps) // n_ellipsoids)]:
+        assert s.target.P is not None  # the steps kept have a covariance
         C = s.target.P[:3, :3]
         C = flip @ C @ flip.T if conv is enu_to_ned else C
         x, y, z = _ellipsoid(conv(s.target.p_m), C)
