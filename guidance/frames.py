@@ -12,6 +12,7 @@ Glossary: ``xi_L`` LOS pitch, ``vartheta_L`` LOS yaw, ``M_IL`` rotation I -> LOS
 from __future__ import annotations
 
 import math
+from typing import overload
 
 import numpy as np
 
@@ -108,11 +109,18 @@ def rotate(v: np.ndarray, axis_unit: np.ndarray, angle_rad: np.ndarray | float) 
     return v * np.cos(a) + cross(k, v) * np.sin(a) + k * dot(k, v)[..., None] * (1 - np.cos(a))
 
 
-def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray:
-    """Wrap onto (-pi, pi]."""
+@overload
+def wrap_pi(angle_rad: float) -> np.float64: ...
+@overload
+def wrap_pi(angle_rad: np.ndarray) -> np.ndarray: ...
+
+
+def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray | np.float64:
+    """Wrap onto (-pi, pi]: a Python number gives an ``np.float64`` (by
+    ``math.remainder``), an array an array."""
     if isinstance(angle_rad, float | int):
-        w = math.remainder(angle_rad, 2 * math.pi)  # in [-pi, pi]
-        return np.float64(math.pi if w == -math.pi else w)
+        r = math.remainder(angle_rad, 2 * math.pi)  # in [-pi, pi]
+        return np.float64(math.pi if r == -math.pi else r)
     a = np.asarray(angle_rad, dtype=float)
     w = np.remainder(a + np.pi, 2 * np.pi) - np.pi
     return np.where(w == -np.pi, np.pi, w)

@@ -42,7 +42,10 @@ class LawCommand:
 
 
 class GuidanceLaw(Protocol):
-    name: str
+    @property
+    def name(self) -> str:
+        """The law's name in the mission file and the logs."""
+        ...
 
     def command(self, eng: Engagement) -> LawCommand: ...
 

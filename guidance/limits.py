@@ -81,9 +81,10 @@ class FlightState:
         if speed == 0.0:
             return cls(0.0, mu_rad, varpi_rad)
         mu, varpi = angles(v)
+        heading = float(varpi)
         if math.hypot(v[0], v[1]) <= 1e-12 * speed:
-            varpi = varpi_rad
-        return cls(speed, float(mu), float(varpi))
+            heading = float(varpi_rad)
+        return cls(speed, float(mu), heading)
 
 
 @dataclass(frozen=True)

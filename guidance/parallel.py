@@ -219,7 +219,7 @@ def predicted_target_velocity(e: np.ndarray, rho: float | np.ndarray, v_G: np.nd
     return np.where(np.asarray(plain)[..., None], v_G, v_eff)
 
 
-AngleFn = Callable[[float, float], float]
+AngleFn = Callable[[float, float], float | np.ndarray]  # (k, t) -> angle [rad]
 
 
 @dataclass(frozen=True)
@@ -268,7 +268,7 @@ class ParallelNavigation:
             mode = "pursuit_fallback"
         elif shaped:
             mode += "+shaping"
-        return LawCommand(np.asarray(v_cmd, dtype=float), ok, mode)
+        return LawCommand(np.asarray(v_cmd, dtype=float), bool(ok), mode)
 
     def command_batch(self, eng: Engagement) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`command` for a batch of engagements (arrays with a leading batch axis,

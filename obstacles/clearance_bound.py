@@ -70,7 +70,7 @@ class ClearanceBound:
             self.bound = np.ascontiguousarray(np.maximum(lb, 0.0), dtype=np.float32)
         else:
             self.bound = np.full(self.shape, np.inf, np.float32)
-        self._flat = memoryview(self.bound.reshape(-1))  # fastest scalar reads
+        self._flat = self.bound.reshape(-1).data  # a memoryview: fastest scalar reads
 
     def _mark(self, occ: np.ndarray) -> np.ndarray:
         """Coarse cells meeting any box: corner increments + 3-D prefix sum."""
