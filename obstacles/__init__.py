@@ -13,3 +13,36 @@ ENU metres, z up. Modules (imports flow companion -> obstacles, never back):
 - :mod:`obstacles.occupancy`: the :class:`~obstacles.occupancy.OccupancyMap` protocol
   and :func:`~obstacles.occupancy.build_map` / :func:`~obstacles.occupancy.map_from_spec`.
 """
+
+from obstacles.box_index import FreeCellIndex
+from obstacles.brute_force import BruteForceMap
+from obstacles.cell_map import CellMap
+from obstacles.clearance_bound import ClearanceBound
+from obstacles.decomposition import CellDecomposition, decompose
+from obstacles.fcl_map import FclBoxMap, FclOcTreeMap
+from obstacles.occupancy import OccupancyMap, build_map, map_from_spec, mission_map
+from obstacles.octomap_file import write_bt
+from obstacles.octomap_read import BtOccupancy, read_bt_occupied
+from obstacles.primitives import Box, Cylinder, Sphere, primitive_from_spec
+
+__all__ = [
+    "Box",
+    "BruteForceMap",
+    "BtOccupancy",
+    "CellDecomposition",
+    "CellMap",
+    "ClearanceBound",
+    "Cylinder",
+    "FclBoxMap",
+    "FclOcTreeMap",
+    "FreeCellIndex",
+    "OccupancyMap",
+    "Sphere",
+    "build_map",
+    "decompose",
+    "map_from_spec",
+    "mission_map",
+    "primitive_from_spec",
+    "read_bt_occupied",
+    "write_bt",
+]
