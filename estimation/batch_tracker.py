@@ -189,7 +189,7 @@ class BatchIMMTracker:
         m = x.shape[-1]
         P0 = self._buf("P0", 2, NS, m)
         x0, cbar = mix(x, P, mu, model[2], P0, self._buf("tmp", 2, NS, m),
-                        self._buf("DD", NS, m))
+                       self._buf("DD", NS, m))
         Pp = self._buf("Pp", 2, NS, m)
         xp = propagate(x0, P0, model, Pp)
         if sync:

@@ -48,6 +48,9 @@ __all__ = [
 ]
 
 FADE_MAX = 1e4  # largest fading factor a manoeuvre may apply to the prior covariance
+# a float / int / bool (the scalar tracker), or an array of them along the batch
+# tracker's run axis: the rules below serve both
+PerRun = Any
 
 
 def gate_thresholds(gate_prob: float | None) -> dict[int, float]:
@@ -90,7 +93,8 @@ def fading_factor(A: np.ndarray, R: np.ndarray, y: np.ndarray, gate: float) -> f
     return math.exp(hi)
 
 
-def coherence_reach(tr_R_prev: Any, tr_R: Any, speed: Any, speed_var: Any, dt: Any) -> Any:
+def coherence_reach(tr_R_prev: PerRun, tr_R: PerRun, speed: PerRun, speed_var: PerRun,
+                    dt: PerRun) -> PerRun:
     """How far [m] the target may have moved between two measurements ``dt`` [s] apart
     and still be on one path: 3 sigma of the two measurements' noise
     (``tr R_prev + tr R`` [m^2]) plus what twice the ``speed`` [m/s] (plus 3 sigma of
@@ -120,15 +124,15 @@ def coherent_with(last_z: tuple[float, np.ndarray, float], t_s: float, p: np.nda
     return bool(float(np.linalg.norm(p - p0)) <= allowed)
 
 
-def chained(coherent: Any, coherent_run: Any, n_gated_run: Any) -> Any:
+def chained(coherent: PerRun, coherent_run: PerRun, n_gated_run: PerRun) -> PerRun:
     """A gated, coherent measurement continues a manoeuvre chain only if the chain
     starts at the track (an accepted measurement, ``n_gated_run == 0``) or is already
     unbroken (``coherent_run > 0``): a jump away from the track never starts one."""
     return coherent & ((coherent_run > 0) | (n_gated_run == 0))
 
 
-def manoeuvring(chained_now: Any, in_manoeuvre: Any, coherent_run: Any,
-                manoeuvre_run: int) -> Any:
+def manoeuvring(chained_now: PerRun, in_manoeuvre: PerRun, coherent_run: PerRun,
+                manoeuvre_run: int) -> PerRun:
     """A measurement above the gate is faded in, not refused: it is chained
     (:func:`chained`) and either ``coherent_run`` (this one counted) reached
     ``manoeuvre_run`` or a manoeuvre is already under way."""

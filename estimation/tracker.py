@@ -148,7 +148,7 @@ class TargetTracker:
         dim_z)``); ``None`` disables gating.
     max_consecutive_gated : this many gated measurements in a row re-initialise.
     manoeuvre_run : this many gated measurements in a row start a manoeuvre (fused
-        with a fading factor, see the module notes); ``None`` never fades.
+        with a fading factor, :mod:`estimation.gating`); ``None`` never fades.
     reinit_gap_s : after a gap longer than this since the last accepted measurement the
         next one re-initialises the track (``None``: never).
     init_velocity_sigma_m_s, init_accel_sigma_m_s2 : prior sigmas at initialisation
@@ -186,15 +186,13 @@ class TargetTracker:
         mode_transition: np.ndarray | None = None,
         mode_transition_dt_s: float = 1.0,
     ) -> None:
-        if accel_psd is None and model in MODELS:
-            accel_psd = ACCEL_PSD_DEFAULT[model]
-        check_parameters(model, math.nan if accel_psd is None else accel_psd, jerk_psd,
-                          position_sigma_m, velocity_sigma_m_s, gate_prob,
-                          max_consecutive_gated, manoeuvre_run, reinit_gap_s,
-                          init_velocity_sigma_m_s, init_accel_sigma_m_s2)
+        accel = ACCEL_PSD_DEFAULT.get(model, math.nan) if accel_psd is None else accel_psd
+        check_parameters(model, accel, jerk_psd, position_sigma_m, velocity_sigma_m_s,
+                         gate_prob, max_consecutive_gated, manoeuvre_run, reinit_gap_s,
+                         init_velocity_sigma_m_s, init_accel_sigma_m_s2)
         self.model = model
         self.dim_x = 6 if model == "cv" else 9
-        self.accel_psd = float(math.nan if accel_psd is None else accel_psd)
+        self.accel_psd = float(accel)
         self.jerk_psd = float(jerk_psd)
         self.position_sigma_m = float(position_sigma_m)
         self.velocity_sigma_m_s = float(velocity_sigma_m_s)
