@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from helpers.paths import ROOT
 from helpers.short_engagement import SHORT
+from virtual_clock import run_virtual
 
 from companion.cli.run import demo_engagement
 from companion.mission.loader import load_mission, parse_mission_text
@@ -48,17 +49,22 @@ def short_mission():
     return parse_mission_text(SHORT, "short.yaml")
 
 
-def run(coro, timeout_s=120):
+def run(coro, timeout_s=120, backend="pymavlink"):
+    """Fly ``coro`` on the lock-step clock (tests/e2e/virtual_clock.py): the harness and
+    a pymavlink companion share this loop, so no outcome depends on how much CPU the
+    machine leaves them. MAVSDK talks to a ``mavsdk_server`` process: real time."""
+    if backend == "pymavlink":
+        return run_virtual(coro, timeout_s)
     return asyncio.run(asyncio.wait_for(coro, timeout_s))
 
 
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize("backend,autopilot", [
     ("pymavlink", "px4"), ("pymavlink", "ardupilot"), ("mavsdk", "px4"), ("mavsdk", "ardupilot"),
 ])
 def test_demo_intercepts(backend, autopilot, tmp_path):
     report, harness = run(demo_engagement(load_mission(DEMO), backend=backend,
-                                          autopilot=autopilot, log_dir=tmp_path), 150)
+                                          autopilot=autopilot, log_dir=tmp_path), 150, backend)
     s = report.summary()
     assert report.outcome == "intercepted", s
     v = s["vehicles"][0]
@@ -84,14 +90,14 @@ def test_demo_intercepts(backend, autopilot, tmp_path):
         assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED"} <= kinds
 
 
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(600)
 def test_takeoff_from_the_ground_then_intercept():
     report, harness = run(demo_engagement(short_mission(), start="ground", takeoff_alt_m=30.0))
     assert report.outcome == "intercepted", report.summary()
     assert harness["armed"] is True
 
 
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(600)
 def test_demo_intercepts_with_loss_and_latency():
     faults = FaultConfig(loss=0.2, latency_ms=100.0, seed=3)
     report, _ = run(demo_engagement(load_mission(DEMO), faults=faults), 150)
@@ -99,7 +105,7 @@ def test_demo_intercepts_with_loss_and_latency():
     assert report.counters["received"] > 0
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)
 def test_target_dropout_holds_then_resumes_and_intercepts():
     seen_modes: list[str] = []
     harness_box = {}
@@ -129,7 +135,7 @@ def test_target_dropout_holds_then_resumes_and_intercepts():
     assert "OFFBOARD" in seen_modes[j:], seen_modes
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)
 def test_heartbeat_loss_stops_commanding():
     async def go():
         task, h = await engaged(2.0)
@@ -142,7 +148,7 @@ def test_heartbeat_loss_stops_commanding():
     assert not report.intercepted
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)
 def test_pilot_taking_over_is_never_fought():
     async def go():
         task, h = await engaged(2.0)
@@ -161,7 +167,7 @@ def test_pilot_taking_over_is_never_fought():
     assert ap.counters["setpoints_received"] - before <= 3
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)
 def test_stop_request_commands_hold():
     async def go():
         stop = asyncio.Event()
@@ -176,7 +182,7 @@ def test_stop_request_commands_hold():
     assert np.linalg.norm(ap.velocity_enu) < 13.0
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)
 def test_target_lost_action_land_over_mavlink():
     """``link.target_lost_action: land``: the target goes silent for good; after the
     timeout the vehicle holds, after the grace the companion commands LAND, says so, and
@@ -210,6 +216,7 @@ def test_geofence_offline_stops_at_the_fence():
 
 
 @pytest.mark.parametrize("action", ["hold", "rtl"])
+@pytest.mark.timeout(600)
 def test_geofence_over_mavlink_takes_the_fence_action(action):
     mission = parse_mission_text(SHORT + FENCE.format(action=action), "<fence>")
     box = {}

@@ -44,7 +44,7 @@ def test_sigkill_leaves_a_log_complete_to_within_a_second(tmp_path):
     proc = subprocess.Popen([str(PARNAV), "demo", str(DEMO), "--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 60.0
+        deadline = time.monotonic() + 150.0  # a loaded machine starts `parnav` slowly
         engaged_at = None
         while time.monotonic() < deadline and engaged_at is None:
             if log.exists() and b'"engaged"' in log.read_bytes():  # events flush at once

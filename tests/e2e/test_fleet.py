@@ -5,12 +5,12 @@ others' positions on its target link and they arrive together."""
 
 from __future__ import annotations
 
-import asyncio
 from dataclasses import replace
 
 import pytest
 from helpers.paths import ROOT
 from test_run_processes import run_validator
+from virtual_clock import run_virtual
 
 from companion.cli.run import demo_fleet_engagement, fleet_summary
 from companion.mission.loader import load_mission
@@ -19,14 +19,17 @@ from companion.sim.offline import simulate
 FLEET = ROOT / "config" / "missions" / "fleet" / "three_synchronous.yaml"
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 def test_three_companions_arrive_together():
     mission = load_mission(FLEET)
     alone = simulate(replace(mission, arrival="independent"), record=False)
     t_alone = [v.time_s for v in alone.vehicles]
     assert max(t_alone) - min(t_alone) > 10.0, t_alone
 
-    reports, fleet = asyncio.run(asyncio.wait_for(demo_fleet_engagement(mission), 240.0))
+    # on the lock-step clock (tests/e2e/virtual_clock.py): three companions and the
+    # fleet harness in one loop need more CPU than a loaded machine leaves them on
+    # real time (every vehicle then ended at max_time)
+    reports, fleet = run_virtual(demo_fleet_engagement(mission), 240.0)
     assert [r.outcome for r in reports] == ["intercepted"] * 3, [r.outcome for r in reports]
     at = [r.intercept_loop_s for r in reports]
     assert max(at) - min(at) < 1.0, at  # on one loop clock

@@ -9,7 +9,8 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers.sitl import PARNAV, free_udp_port, read_until, start_sitl, stop_process
+from helpers.sitl import PARNAV, free_udp_port, read_until, stop_process
+from sitl_process import start_sitl
 
 MAVPROXY = PARNAV.with_name("mavproxy.py")
 
@@ -24,7 +25,7 @@ class MavProxy:
             cwd=workdir, env=env)
         self.seen: list[str] = []
 
-    def expect(self, needle: str, timeout_s: float = 15.0) -> None:
+    def expect(self, needle: str, timeout_s: float = 60.0) -> None:
         if not read_until(self.proc, self.proc.stdout, needle, timeout_s, self.seen):
             pytest.fail(f"MAVProxy never printed {needle!r}: {self.seen[-30:]}")
 
@@ -48,7 +49,7 @@ class MavProxy:
 PX4_TAKEOFF, PX4_LAND = "long DO_SET_MODE 1 4 2", "long DO_SET_MODE 1 4 6"
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize(("autopilot", "to_other", "other", "after", "to_land"), [
     ("px4", PX4_TAKEOFF, "TAKEOFF", "Mode LOITER", PX4_LAND),  # climbs, holds, lands
     ("ardupilot", "mode GUIDED", "GUIDED", None, "mode LAND"),  # lands where it stands
@@ -63,7 +64,7 @@ def test_mavproxy_reads_the_mode_arms_and_sees_landing(mission_file, tmp_path, a
                       "--target-url", "udpin://127.0.0.1:0")
     mp = MavProxy(port, tmp_path)
     try:
-        mp.expect("online system 1")
+        mp.expect("online system 1", 150.0)  # MAVProxy's start: slow on a loaded machine
         mp.expect("Mode LOITER")  # decoded from our heartbeat with pymavlink's tables
         time.sleep(0.5)
         mp.cmd("arm throttle")
@@ -74,9 +75,9 @@ def test_mavproxy_reads_the_mode_arms_and_sees_landing(mission_file, tmp_path, a
             mp.expect(after)  # PX4 take-off done: back in hold, 2.5 m up
         mp.cmd(to_land)
         n = len(mp.seen)
-        mp.expect("DISARMED", 15.0)  # touchdown, then COM_DISARM_LAND / DISARM_DELAY
+        mp.expect("DISARMED", 60.0)  # touchdown, then COM_DISARM_LAND / DISARM_DELAY
         if not any("Mode LAND" in line for line in mp.seen[n:]):
-            mp.expect("Mode LAND", 5.0)  # same heartbeat, printed after DISARMED
+            mp.expect("Mode LAND", 30.0)  # same heartbeat, printed after DISARMED
     finally:
         mp.close()
         rc = stop_process(sitl)

@@ -9,12 +9,13 @@ import sys
 
 import pytest
 from helpers.paths import ROOT
-from helpers.sitl import free_udp_port, start_sitl, stop_process
+from helpers.sitl import free_udp_port, stop_process
+from sitl_process import start_sitl
 
 CLIENT = ROOT / "tests" / "helpers" / "mavsdk_client.py"
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_mavsdk_arms_takes_off_and_flies_offboard_velocity(mission_file, autopilot):
     port = free_udp_port()
@@ -25,7 +26,7 @@ def test_mavsdk_arms_takes_off_and_flies_offboard_velocity(mission_file, autopil
         client = subprocess.run(
             [sys.executable, str(CLIENT), f"udpin://127.0.0.1:{port}", "--autopilot", autopilot,
              "--north", "2", "--east", "1", "--seconds", "3"],
-            capture_output=True, text=True, timeout=90)
+            capture_output=True, text=True, timeout=300)
     finally:
         rc = stop_process(sitl)
     report = json.loads(client.stdout.strip().splitlines()[-1])

@@ -3,11 +3,10 @@ the SITL harness, whose own contact monitor (the truth) must see zero contacts."
 
 from __future__ import annotations
 
-import asyncio
-
 import numpy as np
 import pytest
 from helpers.paths import ROOT
+from virtual_clock import run_virtual
 
 from companion.cli.run import demo_engagement
 from companion.mission.loader import load_mission
@@ -19,13 +18,12 @@ from sitl_harness.models.vehicle import VehicleState
 MISSIONS = ROOT / "config" / "missions"
 
 
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(1200)
 def test_example4_over_mavlink_zero_contacts(tmp_path):
     """The paper's Example 4 (spheres on the offline path, 70 m/s, ~130-150 s) flown by
     the daemon against the harness: intercept, zero contacts, every step guarded."""
     mission = load_mission(MISSIONS / "paper" / "example4.yaml")
-    report, harness = asyncio.run(asyncio.wait_for(
-        demo_engagement(mission, log_dir=tmp_path), 360.0))
+    report, harness = run_virtual(demo_engagement(mission, log_dir=tmp_path), 360.0)
     s = report.summary()["vehicles"][0]
     assert report.outcome == "intercepted", report.outcome
     assert harness["obstacles"]["contacts"] == 0, harness["obstacles"]
@@ -39,11 +37,14 @@ def test_example4_over_mavlink_zero_contacts(tmp_path):
     assert 100.0 < report.time_s < 200.0, report.time_s
 
 
+@pytest.mark.timeout(900)
 def test_wall_gap_over_mavlink_zero_contacts(tmp_path):
     """A wall with one gap, with the harness's default airframe (0.3 s lag, 8 m/s^2):
     the daemon's lag-aware guard finds the gap without touching the wall."""
     mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
-    report, harness = asyncio.run(asyncio.wait_for(demo_engagement(mission), 200.0))
+    # lock-step clock (tests/e2e/virtual_clock.py): the guard's decisions come at 50 Hz
+    # whatever the machine's load (on real time a starved loop touched the wall)
+    report, harness = run_virtual(demo_engagement(mission), 200.0)
     assert harness["obstacles"]["contacts"] == 0, harness["obstacles"]
     # judged by the vehicle from its true state: no setpoint led into an occupied cell
     assert harness["obstacles"]["setpoints_into_occupied"] == 0, harness["obstacles"]

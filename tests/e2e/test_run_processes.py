@@ -16,6 +16,9 @@ from helpers.paths import ROOT
 from referencing import Registry, Resource
 
 PARNAV = Path(sys.executable).with_name("parnav")
+# a loaded machine takes tens of seconds to start a `parnav` process (imports): every
+# wait on one is bounded generously
+START_TIMEOUT_S = 150.0
 SCHEMAS = ROOT / "docs" / "spec" / "schemas"
 
 SHORT = """
@@ -52,7 +55,7 @@ def start_sitl(mission: Path, vport: int, tport: int, *extra: str) -> subprocess
         [str(PARNAV), "sitl", str(mission), "--vehicle-url", f"udpout://127.0.0.1:{vport}",
          "--target-url", f"udpout://127.0.0.1:{tport}", *extra],
         stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + START_TIMEOUT_S
     while time.monotonic() < deadline:
         line = proc.stderr.readline()
         if line.strip() == "ready":
@@ -67,14 +70,14 @@ def stop(proc: subprocess.Popen) -> str:
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
     try:
-        _, err = proc.communicate(timeout=15)
+        _, err = proc.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         proc.kill()
         _, err = proc.communicate()
     return err
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)
 def test_separate_processes_intercept(tmp_path):
     mission = tmp_path / "short.yaml"
     mission.write_text(SHORT)
@@ -84,7 +87,7 @@ def test_separate_processes_intercept(tmp_path):
         out = subprocess.run(
             [str(PARNAV), "run", str(mission), "--vehicle", f"udpin://127.0.0.1:{vport}",
              "--target", f"udpin://127.0.0.1:{tport}", "--json", "--log", str(tmp_path / "log")],
-            capture_output=True, text=True, timeout=90)
+            capture_output=True, text=True, timeout=300)
     finally:
         err = stop(sitl)
     assert out.returncode == 0, out.stderr
@@ -98,7 +101,7 @@ def test_separate_processes_intercept(tmp_path):
     assert (tmp_path / "log" / "flight.tlog").stat().st_size > 0
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)
 def test_sigint_commands_hold_and_exits_0(tmp_path):
     mission = tmp_path / "short.yaml"
     mission.write_text(SHORT.replace("speed: 3", "speed: 11.5"))  # a long chase
@@ -110,14 +113,14 @@ def test_sigint_commands_hold_and_exits_0(tmp_path):
              "--target", f"udpin://127.0.0.1:{tport}", "--json", "--log", str(tmp_path / "log")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         log = tmp_path / "log" / "flight.jsonl"
-        deadline = time.monotonic() + 40
+        deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:  # wait until it is engaged
             if log.exists() and '"engaged"' in log.read_text():
                 break
             time.sleep(0.2)
         time.sleep(1.0)
         run.send_signal(signal.SIGINT)
-        out, errtext = run.communicate(timeout=30)
+        out, errtext = run.communicate(timeout=120)
     finally:
         err = stop(sitl)
     assert run.returncode == 0, errtext
@@ -129,13 +132,13 @@ def test_sigint_commands_hold_and_exits_0(tmp_path):
     assert last["summary"]["outcome"] == "stopped_by_signal"  # log flushed with a summary
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)
 def test_no_vehicle_is_a_runtime_failure(tmp_path):
     mission = tmp_path / "short.yaml"
     mission.write_text(SHORT)
     out = subprocess.run(
         [str(PARNAV), "run", str(mission), "--vehicle", f"udpin://127.0.0.1:{free_port()}",
          "--target", f"udpin://127.0.0.1:{free_port()}", "--json", "--connect-timeout", "2"],
-        capture_output=True, text=True, timeout=60)
+        capture_output=True, text=True, timeout=300)
     assert out.returncode == 1, out.stderr
     assert "vehicle" in out.stderr and "Traceback" not in out.stderr

@@ -7,11 +7,12 @@ import json
 import signal
 import socket
 import subprocess
-import time
 
 import pytest
-from helpers.sitl import PARNAV, start_sitl, stop_process
+from helpers.sitl import PARNAV, stop_process
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from sitl_process import start_sitl
+from virtual_clock import run_virtual
 
 from companion.mission.loader import load_mission
 from companion.navigation.scenario import initial_state, target_trajectory
@@ -19,7 +20,9 @@ from sitl_harness.faults import FaultConfig
 from sitl_harness.server import SitlHarness, SitlOptions, run_sitl
 from sitl_harness.udp import EndpointError, UdpLink, parse_url
 
-pytestmark = pytest.mark.timeout(60)
+# a loaded machine takes tens of seconds to start a `parnav` process (imports)
+pytestmark = pytest.mark.timeout(300)
+CLI_TIMEOUT_S = 150.0
 
 
 @pytest.mark.parametrize(("url", "expect"), [
@@ -55,8 +58,9 @@ class Client:
         self.mav.seq = (self.mav.seq + 1) % 256
 
     async def expect(self, predicate, timeout_s: float):
-        deadline = time.monotonic() + timeout_s
-        while (left := deadline - time.monotonic()) > 0:
+        loop = asyncio.get_running_loop()  # the loop's clock, virtual or real
+        deadline = loop.time() + timeout_s
+        while (left := deadline - loop.time()) > 0:
             got = await self.link.recv(left)
             if got is None:
                 break
@@ -128,7 +132,7 @@ def test_harness_over_udp_offboard_engages_the_target(mission_file):
         json.dumps(s)
         assert s["vehicle"]["commands_acked"] == 1 and s["vehicle"]["setpoints_received"] == 30
         assert s["links"]["vehicle"]["socket"]["received"] == 32
-    asyncio.run(main())
+    run_virtual(main())  # lock-step clock (tests/e2e/virtual_clock.py): no late stream
 
 
 def test_faults_apply_in_both_directions(mission_file):
@@ -155,15 +159,16 @@ def test_faults_apply_in_both_directions(mission_file):
         c = Client(await UdpLink.open(f"udpout://127.0.0.1:{slow.vehicle_address[1]}"))
         c.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
         await asyncio.sleep(0.5)  # the harness learns the client address 150 ms later
-        t0 = time.monotonic()
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
         c.send(mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
         ack = await c.expect(lambda m: m.get_type() == "COMMAND_ACK", 2.0)
-        rtt = time.monotonic() - t0
+        rtt = loop.time() - t0
         assert ack is not None and 0.29 <= rtt <= 0.6  # 150 ms each way
         stop.set()
         await asyncio.wait_for(task, 5.0)
         c.link.close()
-    asyncio.run(main())
+    run_virtual(main())  # lock-step clock: the round trip is the injected latency
 
 
 def test_run_sitl_signals_ready_and_stops(mission_file):
@@ -183,7 +188,7 @@ def test_run_sitl_signals_ready_and_stops(mission_file):
             autopilot="ardupilot", vehicle_url="udpin://127.0.0.1:0",
             target_url="udpin://127.0.0.1:0", start="ground", ready=ready, stop=stop), 5.0)
 
-    summary = asyncio.run(main())
+    summary = run_virtual(main())  # lock-step clock: 0.3 s are 60 ticks at 200 Hz
     assert seen and seen[0][1] > 0
     assert summary["autopilot"] == "ardupilot" and summary["armed"] is False
     assert summary["landed_state"] == "on_ground" and summary["ticks"] >= 40
@@ -223,7 +228,7 @@ def test_cli_prints_ready_and_exits_0_on_sigterm(mission_file):
 ])
 def test_cli_bad_flags_exit_2(mission_file, args):
     proc = subprocess.run([str(PARNAV), "sitl", str(mission_file), *args], capture_output=True,
-                          text=True, timeout=30)
+                          text=True, timeout=CLI_TIMEOUT_S)
     assert proc.returncode == 2, proc.stderr
     assert "error" in proc.stderr and "Traceback" not in proc.stderr
 
@@ -232,7 +237,7 @@ def test_cli_bad_mission_exit_2(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\n")
     proc = subprocess.run([str(PARNAV), "sitl", str(bad)], capture_output=True, text=True,
-                          timeout=30)
+                          timeout=CLI_TIMEOUT_S)
     assert proc.returncode == 2 and "vehicles" in proc.stderr
 
 
@@ -242,5 +247,5 @@ def test_cli_port_in_use_is_a_runtime_failure(mission_file):
         port = s.getsockname()[1]
         proc = subprocess.run([str(PARNAV), "sitl", str(mission_file), "--vehicle-url",
                                f"udpin://127.0.0.1:{port}"], capture_output=True, text=True,
-                              timeout=30)
+                              timeout=CLI_TIMEOUT_S)
     assert proc.returncode == 1 and "cannot open a socket" in proc.stderr

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from helpers.short_engagement import SHORT as SHORT_BASE
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from virtual_clock import run_virtual
 
 from companion.cli.run import demo_engagement
 from companion.link.interface import LinkTimeout
@@ -22,6 +23,9 @@ from companion.mavlink.target_session import TargetSession
 from companion.mission.loader import parse_mission_text
 from companion.mission.model import LinkSpec
 
+# every flight here runs on the lock-step clock (tests/e2e/virtual_clock.py): harness,
+# companion and the forging peer share one loop, whatever the machine's load
+pytestmark = pytest.mark.timeout(600)  # wall time: a loaded machine runs it slowly
 KEY_HEX = "5a" * 8 + "c3" * 8 + "17e9" * 8
 KEY = bytes.fromhex(KEY_HEX)
 WRONG_KEY = bytes(range(32))
@@ -117,7 +121,7 @@ def test_forged_and_replayed_follow_target_never_accepted(tmp_path):
         finally:
             await src.close()
 
-    asyncio.run(main())
+    run_virtual(main())
 
 
 def test_sans_io_signing_checks():
@@ -178,7 +182,7 @@ def test_signed_engagement_intercepts(tmp_path):
         return await asyncio.wait_for(demo_engagement(
             signed_mission(), signing_state_path=tmp_path / "ts"), 120)
 
-    report, harness = asyncio.run(main())
+    report, harness = run_virtual(main())
     assert report.outcome == "intercepted" and report.intercepted
     link = report.summary()["link"]
     assert link["received"] > 100 and link["setpoints_sent"] > 50
@@ -200,7 +204,7 @@ def test_key_never_leaks(tmp_path, capfd):
         return await asyncio.wait_for(demo_engagement(
             signed_mission(), log_dir=log_dir, signing_state_path=tmp_path / "ts"), 120)
 
-    report, harness = asyncio.run(engage())
+    report, harness = run_virtual(engage())
     assert report.intercepted
     mission = signed_mission()
     texts = [repr(mission), repr(mission.link), str(report.summary()), str(harness),
@@ -232,7 +236,7 @@ def test_no_authenticated_vehicle_sends_no_setpoint(tmp_path):
     for kw, counter in (({"harness_unsigned": True}, "unsigned"),
                         ({"harness_signing_key": WRONG_KEY}, "bad_signature")):
         with pytest.raises(LinkTimeout) as err:
-            asyncio.run(main(**kw))
+            run_virtual(main(**kw))
         text = str(err.value)
         assert "no authenticated heartbeat" in text
         assert KEY_HEX not in text
@@ -258,4 +262,4 @@ def test_vehicle_link_counts_unsigned_heartbeats():
         assert not link.status.connected
         await link.close()
 
-    asyncio.run(main())
+    run_virtual(main())
