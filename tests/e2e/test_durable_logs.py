@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from helpers.paths import ROOT
 
 from companion.daemon.bounded import Decimated
@@ -38,6 +39,8 @@ def _records(path: Path) -> tuple[list[dict], int]:
     return good, bad
 
 
+@pytest.mark.realtime  # `parnav demo` on the real clock (conftest.py)
+@pytest.mark.timeout(900)
 def test_sigkill_leaves_a_log_complete_to_within_a_second(tmp_path):
     out = tmp_path / "out"
     log = out / "demo_log" / "flight.jsonl"
@@ -69,6 +72,8 @@ def test_sigkill_leaves_a_log_complete_to_within_a_second(tmp_path):
     assert steps[-1]["t"] >= killed_after_s - 2.5, (steps[-1]["t"], killed_after_s)
 
 
+@pytest.mark.realtime  # `parnav demo` on the real clock (conftest.py)
+@pytest.mark.timeout(900)
 def test_a_clean_exit_ends_the_log_with_the_summary(tmp_path):
     out = tmp_path / "out"
     done = subprocess.run([str(PARNAV), "demo", str(DEMO), "--out", str(out)],

@@ -12,6 +12,8 @@ import pytest
 from helpers.sitl import PARNAV, free_udp_port, read_until, stop_process
 from sitl_process import start_sitl
 
+pytestmark = pytest.mark.realtime  # processes on the real clock (conftest.py)
+
 MAVPROXY = PARNAV.with_name("mavproxy.py")
 
 

@@ -12,6 +12,8 @@ from helpers.paths import ROOT
 from helpers.sitl import free_udp_port, stop_process
 from sitl_process import start_sitl
 
+pytestmark = pytest.mark.realtime  # processes on the real clock (conftest.py)
+
 CLIENT = ROOT / "tests" / "helpers" / "mavsdk_client.py"
 
 

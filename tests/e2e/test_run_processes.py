@@ -15,6 +15,8 @@ import pytest
 from helpers.paths import ROOT
 from referencing import Registry, Resource
 
+pytestmark = pytest.mark.realtime  # processes on the real clock (conftest.py)
+
 PARNAV = Path(sys.executable).with_name("parnav")
 # a loaded machine takes tens of seconds to start a `parnav` process (imports): every
 # wait on one is bounded generously
