@@ -158,30 +158,55 @@ def test_the_guards_time_budget_brakes_rather_than_search_late():
 
 def test_the_daemon_widens_the_guard_by_what_the_link_adds():
     """Stop time = base + round trip + the run of lost setpoints to expect; with no
-    reply in time but losses measured, the round trip is taken as RTT_MAX_S."""
-    from companion.daemon.run import RunReport, _guard_link_delay
+    reply in time but losses measured, the round trip is taken as RTT_MAX_S. The link's
+    share is an input of each step: the guard's configuration is never changed."""
+    from companion.daemon.link_delay import LinkDelay
     from companion.link.interface import VehicleStatus
-    from companion.mavlink.session import RTT_MAX_S
-    from companion.navigation.navigator import Navigator
-    from companion.navigation.step import nav_params
+    from companion.mavlink.timesync import RTT_MAX_S
     from companion.navigation.world import guard_for
 
     mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
     spec = mission.vehicles[0]
     guard = guard_for(mission, spec, occupancy_for(mission), lagged=True, stop_time=1.0)
-    nav = Navigator(nav_params(spec, 0.02, guard=guard))
-    report = RunReport(mission, "parallel", spec.name)
+    delay = LinkDelay(0.02)
 
     def status(rtt, loss):
         return VehicleStatus(True, True, "offboard", False, "px4", 0.1,
                              link_rtt_s=rtt, link_loss=loss)
 
-    _guard_link_delay(nav, 1.0, status(None, None), 0.02, report)
-    assert guard.config.stop_time_s == 1.0  # nothing measured yet
-    _guard_link_delay(nav, 1.0, status(0.4, 0.0), 0.02, report)
-    assert guard.config.stop_time_s == pytest.approx(1.4)
-    _guard_link_delay(nav, 1.0, status(0.4, 0.5), 0.02, report)
-    assert guard.config.stop_time_s == pytest.approx(1.4 + 10 * 0.02)  # 0.5**10 < 1e-3
-    _guard_link_delay(nav, 1.0, status(None, 0.9), 0.02, report)
-    assert guard.config.stop_time_s > 1.0 + RTT_MAX_S
-    assert report.link_rtt_max_s == pytest.approx(RTT_MAX_S)
+    assert guard.stop_time_s(delay.extra_stop_s(status(None, None))) == 1.0  # nothing yet
+    assert guard.stop_time_s(delay.extra_stop_s(status(0.4, 0.0))) == pytest.approx(1.4)
+    # 0.5**10 < 1e-3
+    assert guard.stop_time_s(delay.extra_stop_s(status(0.4, 0.5))) == pytest.approx(
+        1.4 + 10 * 0.02)
+    assert guard.stop_time_s(delay.extra_stop_s(status(None, 0.9))) > 1.0 + RTT_MAX_S
+    assert delay.rtt_max_s == pytest.approx(RTT_MAX_S)
+    assert guard.config.stop_time_s == 1.0  # the configuration is the one it was built with
+
+
+def test_the_link_delay_enters_the_step_as_an_input():
+    """The same blocked step, once with no link delay and once with a long one: the
+    longer stop time is the step's input (nav_step's ``extra_stop_s``), and the guard
+    answers it exactly as a guard configured with that stop time."""
+    from companion.navigation.step import nav_params, nav_step
+    from companion.navigation.world import guard_for
+    from estimation.target_estimate import TargetEstimate
+    from guidance.limits import FlightState
+
+    mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
+    spec = mission.vehicles[0]
+    occ = occupancy_for(mission)
+    p = np.array([40.0, 0.0, 30.0])  # 19 m before the wall (x = 59), heading into it
+    flight = FlightState.from_velocity(np.array([10.0, 0.0, 0.0]))
+    target = TargetEstimate(0.0, np.array([150.0, 0.0, 30.0]), np.zeros(3), np.zeros(3))
+
+    def step(stop_time, extra):
+        guard = guard_for(mission, spec, occ, lagged=True, stop_time=stop_time)
+        return nav_step(0, 0.0, p, flight, target, nav_params(spec, 0.05, guard=guard),
+                        extra_stop_s=extra)
+
+    for extra in (0.0, 3.0):
+        as_input, as_config = step(1.0, extra), step(1.0 + extra, 0.0)
+        assert as_input.guard_action == as_config.guard_action
+        np.testing.assert_array_equal(as_input.v_setpoint, as_config.v_setpoint)
+    assert step(1.0, 3.0).guard_action != "clear"  # 4 s at 10 m/s reaches the wall
