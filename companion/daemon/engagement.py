@@ -123,6 +123,7 @@ class EngagementLoop:
         self.fence_hit: str | None = None
         self.last_measurement_s: float | None = None
         self.sample: VehicleSample | None = None
+        self.idle = False  # the last tick sent nothing (the autopilot holds)
         self.prev: StepInput | None = None  # the last scored step
 
     async def run(self) -> None:
@@ -135,6 +136,7 @@ class EngagementLoop:
                 continue  # a sample much too early (duplicate, burst)
             meas = self.target.latest_target()
             action = self._supervise(now, sample, meas)
+            self.idle = action.send is None
             if action.send == Send.ZERO:
                 self._send_zero(now)
                 self.nav.resync()  # the limiter restarts from measured velocity on (re)engage
@@ -159,8 +161,14 @@ class EngagementLoop:
 
     async def _next_sample(self) -> VehicleSample | None:
         """The next telemetry event's sample; at the deadline (telemetry late, no event)
-        the link's latest sample, if it is a new one."""
-        timeout = max(0.0, self.last_send_s + 1.5 * self.period_s - self.loop.time())
+        the link's latest sample. The deadline is 1.5 periods after the last setpoint
+        or, while there is nothing to stream (the autopilot holds), a period from now:
+        a loop that sends nothing waits for telemetry instead of spinning."""
+        now = self.loop.time()
+        deadline = self.last_send_s + 1.5 * self.period_s
+        if self.idle:
+            deadline = max(deadline, now + self.period_s)
+        timeout = max(0.0, deadline - now)
         telemetry: VehicleTelemetry | None = None
         with contextlib.suppress(TimeoutError, LinkTimeout):
             telemetry = await asyncio.wait_for(self.vehicle.wait_telemetry(timeout),
