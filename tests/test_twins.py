@@ -31,6 +31,8 @@ TWINS = [
     ("estimation.tracker:TargetTracker", "estimation.batch_tracker:BatchIMMTracker"),
     ("estimation.target_estimate:PerfectMeasurementEstimator",
      "estimation.target_estimate:PerfectMeasurementBatch"),
+    ("companion.navigation.scoring:EngagementScore",
+     "companion.navigation.scoring:EngagementScoreBatch"),
     ("companion.campaign.outcome:fly", "companion.campaign.lockstep:fly_batch"),
 ]
 PACKAGES = ("companion", "guidance", "estimation", "obstacles", "sitl_harness")
