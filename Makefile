@@ -58,7 +58,7 @@ lint: $(STAMP)
 
 # the documentation site (docs/, mkdocs.yml) into build/site; a broken link fails it
 docs: $(STAMP)
-	$(VENV)/bin/mkdocs build --strict --quiet --site-dir build/site
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir build/site
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

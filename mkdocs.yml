@@ -49,7 +49,7 @@ nav:
       - Obstacles: obstacles.md
       - Safety and failsafes: safety.md
       - Campaigns: campaigns.md
-      - Paper examples and synchronous arrival: examples.md
+      - Examples: examples.md
   - Benchmarks: benchmarks.md
   - Specification:
       - Command line: spec/cli.md

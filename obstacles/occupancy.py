@@ -34,7 +34,7 @@ from obstacles.brute_force import BruteForceMap
 from obstacles.decomposition import CellDecomposition, decompose
 from obstacles.fcl_map import FclBoxMap, FclOcTreeMap
 
-# chosen by benchmarks/obstacles.py (results/obstacles.md): at 1e5 cells the octree is
+# chosen by benchmarks/bench_obstacles.py (results/obstacles.md): at 1e5 cells the octree is
 # ~1.5 us slower than merged boxes on 2 m steps near obstacles but ~2.4x faster on long
 # steps (the guard also checks stopping distances up to the detection range)
 AUTO_BACKEND = "fcl_octree"
