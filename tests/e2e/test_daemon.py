@@ -70,7 +70,10 @@ def test_demo_intercepts(backend, autopilot, tmp_path):
     v = s["vehicles"][0]
     assert v["intercepted"] and v["time_s"] >= 0.95 * v["oracle_time_s"]
     assert v["time_s"] < 1.5 * v["oracle_time_s"]
-    assert s["link"]["rate_hz"] > 40 and s["link"]["setpoints_sent"] > 1000
+    # 50 Hz on the lock-step clock; on the real clock (MAVSDK) the rate is what the
+    # machine's load leaves the loop (20-30 Hz seen on a loaded 2-core machine)
+    rate_min = 40 if backend == "pymavlink" else 10
+    assert s["link"]["rate_hz"] > rate_min and s["link"]["setpoints_sent"] > 1000 * rate_min / 40
     assert harness["mode"] in ("LOITER", "BRAKE")  # left in hold
     # events went out as STATUSTEXT ("engaged", "intercepted")
     assert harness["vehicle"]["received_by_type"].get("STATUSTEXT", 0) >= 2

@@ -3,8 +3,11 @@
 The harness and the companion of an in-process flight (``demo_engagement``,
 ``demo_fleet_engagement``, ``run_sitl`` with a pymavlink link) share one event loop and
 read time only from ``loop.time()``. :class:`VirtualClockLoop` is a selector event loop
-whose clock is virtual: it stands still while callbacks run and, when nothing is ready
-and no socket has data, jumps straight to the next timer instead of sleeping. Every
+whose clock is virtual: while callbacks run it advances by the CPU time this thread
+spends (not by the wall time, which a loaded machine stretches at will; and a loop that
+polls with zero timeouts, as the daemon does while it waits for a deadline, still sees
+time pass) and, when nothing is ready and no socket has data, it jumps straight to the
+next timer instead of sleeping. Every
 datagram still goes through real loopback UDP sockets and pymavlink, both ways; only
 waiting is taken out. A flight then sees the same timing on an idle and on an
 overloaded machine (a 50 Hz loop never misses a period because another process had the
@@ -54,14 +57,15 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
 
     def __init__(self) -> None:
         super().__init__()
-        self._virtual_now = time.monotonic()
+        self._jumped = time.monotonic()
+        self._cpu0 = time.thread_time()
         self._selector = _JumpingSelector(self._selector, self)  # type: ignore[assignment]
 
     def time(self) -> float:
-        return self._virtual_now
+        return self._jumped + (time.thread_time() - self._cpu0)
 
     def advance(self, seconds: float) -> None:
-        self._virtual_now += max(0.0, seconds)
+        self._jumped += max(0.0, seconds)
 
 
 def run_virtual(coro: Coroutine[Any, Any, T], timeout_s: float | None = None) -> T:
