@@ -24,9 +24,9 @@ from companion.cli import main
 from companion.daemon import RunConfig, RunReport, run_companion
 from companion.mission import Mission, MissionError, load_mission, parse_mission_text
 from companion.navigation import (
+    Navigator,
     NavParams,
     NavStep,
-    Navigator,
     initial_state,
     nav_params,
     nav_step,

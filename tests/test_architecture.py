@@ -106,7 +106,8 @@ def _modules() -> dict[str, Path]:
 @pytest.mark.parametrize("package", PACKAGES)
 def test_imports_flow_one_way_between_packages(package):
     for path in (ROOT / package).rglob("*.py"):
-        used = {n.split(".")[0] for n in _module_level_imports(path) | _function_level_imports(path)}
+        names = _module_level_imports(path) | _function_level_imports(path)
+        used = {n.split(".")[0] for n in names}
         bad = used - ALLOWED[package] - {package}
         assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
 
