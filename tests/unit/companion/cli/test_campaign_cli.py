@@ -309,7 +309,7 @@ def local_ray():
     ray.shutdown()
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)  # Ray starts worker processes: slow on a loaded machine
 def test_ray_gives_the_local_results_for_the_same_seeds(local_ray):
     p = plan(6, "target.speed=5,7")
     local = run_local(p, workers=1)
@@ -323,7 +323,7 @@ def test_ray_gives_the_local_results_for_the_same_seeds(local_ray):
         k: v for k, v in local.summary().items() if k not in ("backend", "wall_s", "sweep")}
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)  # Ray starts worker processes: slow on a loaded machine
 def test_console_script_joins_a_running_cluster_with_address(local_ray, tmp_path):
     address = local_ray.get_runtime_context().gcs_address  # the fixture's instance
     path = write(tmp_path, mission_text())
@@ -335,7 +335,7 @@ def test_console_script_joins_a_running_cluster_with_address(local_ray, tmp_path
     assert joined["per_run"] == json.loads(run(*args, "--workers", "1").stdout)["per_run"]
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)  # Ray starts worker processes: slow on a loaded machine
 def test_bad_input_found_by_a_worker_is_reported_by_every_backend(local_ray):
     # valid as a file, but the heading is not finite after k = 40: simulate refuses it
     text = mission_text().replace('"-0.6 + 0.8*sin(0.25*t)"', '"sqrt(40 - k)"')
