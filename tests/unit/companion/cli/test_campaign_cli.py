@@ -350,7 +350,7 @@ def test_bad_input_found_by_a_worker_is_reported_by_every_backend(local_ray):
     assert one.value.lines == pool.value.lines == on_ray.value.lines
 
 
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(900)  # two console scripts, each up to 300 s; Ray starts slowly under load
 def test_console_script_ray_backend_starts_its_own_instance(tmp_path):
     pytest.importorskip("ray", reason="ray is not installed (pip install 'parnav[ray]')")
     path = write(tmp_path, mission_text())
