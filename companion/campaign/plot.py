@@ -8,24 +8,13 @@ one step histogram per grid point (the first ten; the rest pooled as "other").
 from __future__ import annotations
 
 from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 
 from companion.campaign.result import CampaignResult
+from companion.sim.plot import pyplot
 
 MAX_SERIES = 10
-
-
-def _pyplot() -> ModuleType:
-    """matplotlib's pyplot on the Agg backend (no display), imported only when a figure
-    is drawn: the command line starts without it."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _series(result: CampaignResult) -> list[tuple[str, list]]:
@@ -42,7 +31,7 @@ def _series(result: CampaignResult) -> list[tuple[str, list]]:
 
 def plot_campaign(result: CampaignResult, path: Path) -> None:
     series = _series(result)
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
     panels = [
         ("intercept time (s)", lambda o: o.time_s if o.intercepted else None),

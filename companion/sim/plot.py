@@ -7,6 +7,7 @@ frame; one colour per law / vehicle, the target in black, intercept points as st
 from __future__ import annotations
 
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -16,9 +17,9 @@ from companion.sim.offline import SimulationResult
 from guidance.frames import enu_to_ned
 
 
-def _pyplot():
+def pyplot() -> ModuleType:
     """matplotlib's pyplot on the Agg backend (no display), imported only when a figure
-    is drawn: the command line starts without it."""
+    is drawn: the command line starts without it. Every figure of the package uses it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -110,7 +111,7 @@ def plot_results(
     first = next(iter(results.values()))
     ned = first.mission.frame == "ned"
     conv = enu_to_ned if ned else np.asarray
-    plt = _pyplot()
+    plt = pyplot()
     fig = plt.figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
