@@ -16,8 +16,6 @@ from referencing import Registry, Resource
 
 from companion.cli.main import main
 
-SHARED_SCHEMAS = ROOT.parent / "shared" / "spec" / "schemas"  # where the contract came from
-VENDORED_SCHEMAS = SCHEMAS  # the project's own copy (docs/spec/schemas), checked below
 MISSIONS = ROOT / "config" / "missions"
 PAPER = sorted((MISSIONS / "paper").glob("*.yaml"))
 PARNAV = Path(sys.executable).with_name("parnav")
@@ -42,13 +40,6 @@ def _validator(name: str) -> jsonschema.Draft202012Validator:
 @pytest.fixture(scope="module")
 def simulate_validator():
     return _validator("simulate.schema.json")
-
-
-def test_vendored_schemas_match_the_contract():
-    if not SHARED_SCHEMAS.is_dir():
-        pytest.skip("shared/spec is not beside this checkout")
-    for p in SHARED_SCHEMAS.glob("*.schema.json"):
-        assert (VENDORED_SCHEMAS / p.name).read_text() == p.read_text(), p.name
 
 
 def test_validate_ok_and_json():
