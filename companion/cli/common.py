@@ -7,11 +7,16 @@ no traceback), 1 runtime failure.
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import sys
-from collections.abc import Sequence
-from typing import NoReturn
+from collections.abc import Mapping, Sequence
+from typing import Any, NoReturn
 
-__all__ = ["EXIT_BAD_INPUT", "EXIT_OK", "EXIT_RUNTIME", "BadInput", "Parser"]
+import numpy as np
+
+__all__ = ["EXIT_BAD_INPUT", "EXIT_OK", "EXIT_RUNTIME", "BadInput", "Parser", "finite_or_null",
+           "json_text"]
 
 EXIT_OK, EXIT_RUNTIME, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -31,3 +36,36 @@ class Parser(argparse.ArgumentParser):
         self.print_usage(sys.stderr)
         print(f"parnav: error: {message}", file=sys.stderr)
         raise SystemExit(EXIT_BAD_INPUT)
+
+
+def finite_or_null(obj: object) -> object:
+    """``obj`` with every non-finite float (NaN, +-inf) replaced by ``None``.
+
+    Recurses through mappings, lists, tuples, numpy scalars and numpy arrays (arrays become
+    lists); other objects are returned unchanged, so ``json.dumps`` still refuses what it
+    cannot encode.
+    """
+    if isinstance(obj, bool) or obj is None or isinstance(obj, (str, int)):
+        return obj
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, np.ndarray):
+        return finite_or_null(obj.tolist())
+    if isinstance(obj, np.generic):
+        return finite_or_null(obj.item())
+    if isinstance(obj, Mapping):
+        return {key: finite_or_null(value) for key, value in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_or_null(value) for value in obj]
+    return obj
+
+
+def json_text(obj: object, **kw: Any) -> str:
+    """Strict JSON for every ``--json`` output: non-finite floats become ``null``.
+
+    ``json.dumps`` would write ``NaN``/``Infinity``, which is not JSON (RFC 8259); the value is
+    cleaned by :func:`finite_or_null` and dumped with ``allow_nan=False`` (so anything left is a
+    ``ValueError``, never invalid output). ``kw`` goes to ``json.dumps``.
+    """
+    kw.pop("allow_nan", None)
+    return json.dumps(finite_or_null(obj), allow_nan=False, **kw)
