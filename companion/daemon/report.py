@@ -71,6 +71,9 @@ class RunReport:
     collisions: int = 0  # contacts of the measured track with occupied cells
     min_clearance_m: float | None = None
     guard_actions: dict[str, int] = field(default_factory=dict)
+    # outcome "error": the exception that ended the run after connect, as
+    # "<type>: <message>" (the summary's "error"); None otherwise
+    error: str | None = None
 
     def record_score(self, score: EngagementScore) -> None:
         """The engagement's score so far (:class:`companion.navigation.scoring.EngagementScore`
@@ -92,6 +95,7 @@ class RunReport:
             "law": self.law,
             "sample_time_s": self.mission.sample_time_s,
             "outcome": self.outcome,
+            "error": self.error,
             "vehicles": [{
                 "name": self.vehicle_name,
                 "law": self.law,

@@ -23,6 +23,9 @@ class Failsafe(StrEnum):
     GEOFENCE_LAND = "geofence_land"
     GEOFENCE_RTL = "geofence_rtl"
     TARGET_LOST = "target_lost"  # target data stale: hold (an event, not an ending)
+    NO_TARGET = "no_target"  # no target measurement ever arrived: the target-lost action
+    TAKEOFF_FAILED = "takeoff_failed"  # disarmed if still landed, else hold
+    ERROR = "error"  # an exception after connect: hold, then the report
 
 
 class Outcome(StrEnum):
@@ -42,12 +45,16 @@ class Outcome(StrEnum):
     GEOFENCE_HOLD = "geofence_hold"
     GEOFENCE_LAND = "geofence_land"
     GEOFENCE_RTL = "geofence_rtl"
+    NO_TARGET = "no_target"  # no target data within the no-target timeout: lost action
+    TAKEOFF_FAILED = "takeoff_failed"  # take-off failed after arming: disarm / hold
+    ERROR = "error"  # an exception after connect: hold commanded, RunReport.error says why
 
 
 # the endings that are failsafes, as the outcome's text before any ":<detail>"
 FAILSAFE_OUTCOMES: tuple[Failsafe, ...] = (
     Failsafe.VEHICLE_LINK_LOST, Failsafe.PILOT_OVERRIDE, Failsafe.OFFBOARD_REFUSED,
-    Failsafe.GEOFENCE_HOLD, Failsafe.GEOFENCE_LAND, Failsafe.GEOFENCE_RTL)
+    Failsafe.GEOFENCE_HOLD, Failsafe.GEOFENCE_LAND, Failsafe.GEOFENCE_RTL,
+    Failsafe.NO_TARGET, Failsafe.TAKEOFF_FAILED, Failsafe.ERROR)
 
 
 def geofence_failsafe(action: str) -> Failsafe:
