@@ -19,6 +19,14 @@ little endian, 10 us units since 2015-01-01 00:00 UTC) and the first 6 bytes of
   docs/spec/cli.md) or ``None``; the stream timestamp moves only after the signature verified.
 
 The key is held in a private attribute and never appears in a repr, message or log.
+
+Signing state (:func:`check_signing_state`): a state file that cannot be read, parsed or
+written, or that holds a timestamp within :data:`END_MARGIN_UNITS` (one year) of the
+48-bit end (:data:`MAX_TIMESTAMP`, about 2104), is a :class:`SigningStateError` naming
+the path and the reason. :class:`SigningTimestamps` refuses to start from such a file
+(and from a wall clock that close to the end): starting from it would wrap the outgoing
+timestamps and every peer would refuse our packets as replayed, with no diagnostic. A
+missing file is fine when its directory can be created or written.
 """
 
 from __future__ import annotations
@@ -33,7 +41,9 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-__all__ = ["DEFAULT_STATE_PATH", "KEY_BYTES", "Signer", "SigningTimestamps", "signing_time"]
+__all__ = ["DEFAULT_STATE_PATH", "END_MARGIN_UNITS", "KEY_BYTES", "MAX_TIMESTAMP", "Signer",
+           "SigningStateError", "SigningTimestamps", "check_signing_state", "read_signing_state",
+           "signing_time"]
 
 KEY_BYTES = 32
 EPOCH_2015_UNIX_S = 1_420_070_400
@@ -43,6 +53,8 @@ RESERVE_UNITS = 2 * UNITS_PER_S  # a periodic save covers the next 2 s of timest
 SAVE_PERIOD_S = 1.0
 TRAILER_BYTES = 13
 MAX_TIMESTAMP = (1 << 48) - 1
+END_MARGIN_UNITS = 365 * 86_400 * UNITS_PER_S  # refuse to start within a year of the end
+STATE_FILE_MAX_BYTES = 64  # a decimal 48-bit number and a newline; more is not ours
 DEFAULT_STATE_PATH = Path("~/.local/state/parnav/signing_ts")
 _V2_MARKER = mavlink2.PROTOCOL_MARKER_V2
 _V2_HEADER = 10
@@ -60,11 +72,83 @@ def check_key(key: bytes) -> bytes:
     return bytes(key)
 
 
+class SigningStateError(ValueError):
+    """A signing-state file that cannot be used; the message names the path and why."""
+
+    def __init__(self, path: Path, reason: str) -> None:
+        super().__init__(f"signing state {path}: {reason}")
+        self.path = path
+        self.reason = reason
+
+
+def _near_end(value: int) -> bool:
+    return value > MAX_TIMESTAMP - END_MARGIN_UNITS
+
+
+def _nearest_dir(path: Path) -> Path:
+    """The nearest existing ancestor of ``path`` (bounded by the path's depth)."""
+    for parent in path.parents:
+        if parent.exists():
+            return parent
+    return Path("/")
+
+
+def read_signing_state(path: Path) -> int | None:
+    """The timestamp a state file holds, ``None`` if it does not exist; else
+    :class:`SigningStateError` (unreadable, not a decimal number in 0..2^48-1, too
+    close to the 48-bit end)."""
+    try:
+        with path.open("rb") as f:
+            raw = f.read(STATE_FILE_MAX_BYTES + 1)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise SigningStateError(path, f"cannot be read ({exc.strerror or exc})") from None
+    if len(raw) > STATE_FILE_MAX_BYTES:
+        raise SigningStateError(path, f"is not a signing timestamp (over "
+                                      f"{STATE_FILE_MAX_BYTES} bytes)")
+    text = raw.decode("ascii", errors="replace").strip()
+    if not text.isdigit():
+        raise SigningStateError(path, f"is not a signing timestamp (expected a decimal "
+                                      f"number, got {text[:20]!r})")
+    value = int(text)
+    if value > MAX_TIMESTAMP:
+        raise SigningStateError(path, f"timestamp {value} is past the 48-bit end "
+                                      f"{MAX_TIMESTAMP}")
+    if _near_end(value):
+        raise SigningStateError(path, f"timestamp {value} is within {END_MARGIN_UNITS} "
+                                      f"units (one year) of the 48-bit end {MAX_TIMESTAMP}: "
+                                      "outgoing timestamps would wrap")
+    return value
+
+
+def check_signing_state(path: Path) -> None:
+    """Raise :class:`SigningStateError` if the signing-state file at ``path`` (``~`` is
+    expanded) cannot be read, parsed or written, or holds a timestamp within
+    :data:`END_MARGIN_UNITS` of the 48-bit end. A missing file passes when its nearest
+    existing directory is writable. Creates and changes nothing."""
+    path = Path(path).expanduser()
+    if path.exists() and not path.is_file():
+        raise SigningStateError(path, "is not a regular file")
+    if read_signing_state(path) is None:
+        where = _nearest_dir(path)
+        if not where.is_dir():
+            raise SigningStateError(path, f"cannot be created ({where} is not a directory)")
+        if not os.access(where, os.W_OK | os.X_OK):
+            raise SigningStateError(path, f"cannot be written ({where} is not writable)")
+        return
+    if not os.access(path, os.W_OK) or not os.access(path.parent, os.W_OK | os.X_OK):
+        raise SigningStateError(path, "cannot be written (the file or its directory is "
+                                      "read-only)")
+
+
 class SigningTimestamps:
     """Strictly increasing outgoing timestamps, persisted in ``state_path``.
 
     ``state_path=None`` keeps them in memory only. ``wall_clock`` is injected (Unix
-    seconds) so that tests can drive it; the default is :func:`time.time`.
+    seconds) so that tests can drive it; the default is :func:`time.time`. A state file
+    :func:`check_signing_state` refuses, or a first timestamp within
+    :data:`END_MARGIN_UNITS` of the 48-bit end, raises :class:`SigningStateError`.
     """
 
     def __init__(self, state_path: str | Path | None = DEFAULT_STATE_PATH, *,
@@ -73,6 +157,10 @@ class SigningTimestamps:
         self._clock = wall_clock
         self.persisted = self._load()
         self._next = max(signing_time(self._clock()), self.persisted + 1)
+        if _near_end(self._next):
+            raise SigningStateError(self.path or Path("<memory>"),
+                                    f"the first timestamp {self._next} is within one year "
+                                    "of the 48-bit end (wall clock)")
         self.first = self._next
         self.last: int | None = None  # the last one handed out
         self._last_save_wall = -math.inf
@@ -85,12 +173,8 @@ class SigningTimestamps:
     def _load(self) -> int:
         if self.path is None:
             return 0
-        try:
-            text = self.path.read_text(encoding="ascii").strip()
-            value = int(text)
-        except (OSError, ValueError):
-            return 0
-        return value if 0 <= value <= MAX_TIMESTAMP else 0
+        check_signing_state(self.path)
+        return read_signing_state(self.path) or 0
 
     def next(self) -> int:
         """A timestamp never handed out before (by this run or a persisted earlier one)."""
