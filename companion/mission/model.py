@@ -150,6 +150,9 @@ class Mission:
     geofence: GeofenceSpec | None = None
     source: Path | None = None
     given_keys: frozenset[str] = frozenset()  # dotted key paths present in the file
+    # what the loader found risky but not wrong ("link.signing_key: <file> is readable by
+    # other users (chmod 600)"); `parnav validate` prints them, --strict refuses them
+    warnings: tuple[str, ...] = ()
 
     def vehicle_system_ids(self) -> tuple[int, ...]:
         """MAVLink system id of each vehicle over MAVLink: 1, 2, 3, ... in file order,
