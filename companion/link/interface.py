@@ -147,7 +147,10 @@ class VehicleLink(Protocol):
 
     def counters(self) -> dict[str, object]:
         """``{"received": N, "rejected": {malformed, unsigned, bad_signature, replayed,
-        invalid_values, gated}}`` (docs/spec/cli.md ``parnav run`` link object)."""
+        invalid_values, gated}}`` (docs/spec/cli.md ``parnav run`` link object); the
+        pymavlink links add ``implausible`` (own positions refused as impossible jumps,
+        also in ``invalid_values``), ``tlog_errors`` and ``tlog_dropped`` (a tlog stopped
+        by a write error, its size bound or the free-space floor)."""
 
     async def close(self) -> None: ...
 

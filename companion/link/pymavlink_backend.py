@@ -315,7 +315,9 @@ class PymavlinkVehicleLink:
     def counters(self) -> dict[str, object]:
         """docs/spec/cli.md counters; all zero before the socket was opened."""
         core = self._shell.core
-        return core.counters() if isinstance(core, MavlinkSession) else LinkCounters().as_dict()
+        out = core.counters() if isinstance(core, MavlinkSession) else LinkCounters().as_dict()
+        out.update(self._shell.counters())  # tlog_errors, tlog_dropped
+        return out
 
     async def close(self) -> None:
         self._shell.close()

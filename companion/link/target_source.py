@@ -124,7 +124,9 @@ class PymavlinkTargetSource:
 
     def counters(self) -> dict[str, object]:
         core = self._shell.core
-        return core.counters() if isinstance(core, TargetSession) else LinkCounters().as_dict()
+        out = core.counters() if isinstance(core, TargetSession) else LinkCounters().as_dict()
+        out.update(self._shell.counters())  # tlog_errors, tlog_dropped
+        return out
 
     async def close(self) -> None:
         self._shell.close()

@@ -10,7 +10,14 @@ monotonic ``loop.time()`` only.
 URLs (MAVSDK style, docs/spec/mavlink-notes.md "Identities and ports"): ``udpin://HOST:PORT``
 binds and replies to the vehicle's address (before a vehicle was heard: to the last
 sender); ``udpout://HOST:PORT`` sends to that address from an ephemeral port. With a
-``tlog_path`` every datagram is also logged (:class:`~companion.link.tlog.TlogWriter`).
+``tlog_path`` every packet the core accepted (authenticated on a signed link, past the
+session's validation on any link) and every datagram sent is logged
+(:class:`~companion.link.tlog.TlogWriter`, bounded in size and by a free-space floor);
+refused traffic is never written, only counted by the core (``rejected``), so an
+unauthenticated flood cannot fill the log's disk. A tlog that stopped (full disk,
+write error, size bound) never stops the link: :meth:`UdpShell.counters` reports
+``tlog_errors`` and ``tlog_dropped``. Only a sender whose datagram the core accepted
+becomes the reply address of a ``udpin`` link before the vehicle was heard.
 """
 
 from __future__ import annotations
@@ -31,7 +38,8 @@ __all__ = ["SansIoCore", "UdpShell"]
 class SansIoCore(Protocol):
     """The verbs the shell drives (docs/spec/style-anchors.md §1)."""
 
-    def receive_datagram(self, data: bytes, addr: Addr | None, now_s: float) -> None: ...
+    def receive_datagram(self, data: bytes, addr: Addr | None, now_s: float,
+                         ) -> list[bytes]: ...
     def datagrams_to_send(self, now_s: float) -> list[tuple[bytes, Addr | None]]: ...
     def get_timer(self) -> float: ...
     def next_event(self) -> Event | None: ...
@@ -41,11 +49,15 @@ class UdpShell(asyncio.DatagramProtocol):
     """Feed a sans-I/O core from one UDP socket; send its output; one timer."""
 
     def __init__(self, core_factory: Callable[[float], SansIoCore], url: str,
-                 on_events: Callable[[Event], None], tlog_path: str | Path | None) -> None:
+                 on_events: Callable[[Event], None], tlog_path: str | Path | None,
+                 *, tlog_max_bytes: int | None = None) -> None:
+        """``tlog_max_bytes``: the tlog's size bound (None: the
+        :data:`~companion.link.tlog.TLOG_MAX_BYTES` default)."""
         self.url = parse_udp_url(url)
         self._core_factory = core_factory
         self._on_event = on_events
         self._tlog_path = tlog_path
+        self._tlog_max_bytes = tlog_max_bytes
         self.core: SansIoCore | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._transport: asyncio.DatagramTransport | None = None
@@ -76,7 +88,8 @@ class UdpShell(asyncio.DatagramProtocol):
             raise LinkError("BIND_ERROR", "open()", f"{self.url}: {exc}") from exc
         self.core = self._core_factory(loop.time())
         if self._tlog_path is not None:
-            self._tlog = TlogWriter(self._tlog_path, loop.time())
+            bound = {} if self._tlog_max_bytes is None else {"max_bytes": self._tlog_max_bytes}
+            self._tlog = TlogWriter(self._tlog_path, loop.time(), **bound)
         self.service()
 
     @property
@@ -100,10 +113,12 @@ class UdpShell(asyncio.DatagramProtocol):
         if self.core is None or self.closed:
             return
         now = self.now()
-        self._last_sender = addr
-        if self._tlog is not None:
-            self._tlog.write(data, now)
-        self.core.receive_datagram(data, addr, now)
+        accepted = self.core.receive_datagram(data, addr, now)
+        if accepted:
+            self._last_sender = addr
+            if self._tlog is not None:
+                for packet in accepted:
+                    self._tlog.write(packet, now)
         self.service()
 
     def error_received(self, exc: Exception) -> None:
@@ -136,6 +151,16 @@ class UdpShell(asyncio.DatagramProtocol):
         assert self._loop is not None
         self._timer = self._loop.call_at(max(self.core.get_timer(), now + 1e-3), self.service)
         return now
+
+    def counters(self) -> dict[str, int]:
+        """``tlog_errors`` / ``tlog_dropped`` (zero without a tlog)."""
+        if self._tlog is None:
+            return {"tlog_errors": 0, "tlog_dropped": 0}
+        return self._tlog.counters()
+
+    @property
+    def tlog(self) -> TlogWriter | None:
+        return self._tlog
 
     def close(self) -> None:
         if self.closed:

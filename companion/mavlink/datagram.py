@@ -6,6 +6,11 @@ signing, counts and reports what it refuses (docs/spec/style-anchors.md §1: a p
 fault becomes a :class:`~companion.mavlink.events.MessageRejected` event plus a
 ``rejected`` counter of docs/spec/cli.md and never raises) and hands the rest to its
 subclass. :class:`EventQueue` is the bounded queue its events wait in.
+
+:meth:`DatagramSession.receive_datagram` returns the raw bytes of the packets it
+accepted (authenticated under signing, and counted in ``received`` by a handler: past
+every validation gate), so that the shell logs only those (docs/spec/mavlink-notes.md
+"Message signing": an unauthenticated flood must not reach the disk).
 """
 
 from __future__ import annotations
@@ -48,17 +53,23 @@ class DatagramSession:
     _codec: MavlinkCodec
     _events: EventQueue
 
-    def receive_datagram(self, data: bytes, addr: Addr | None, now_s: float) -> None:
-        """Feed one UDP datagram. Never raises on its content."""
+    def receive_datagram(self, data: bytes, addr: Addr | None, now_s: float) -> list[bytes]:
+        """Feed one UDP datagram; the raw bytes of the packets it accepted (empty when
+        it refused them all). Never raises on its content."""
         messages, bad = self._codec.decode(data)
         if bad is not None:
             self._reject("malformed", bad)
+        accepted: list[bytes] = []
         for m in messages:
             reason = self._codec.authenticate(m)
             if reason is not None:
                 self._reject(reason, "signing", m)
-            else:
-                self._dispatch(m, addr, now_s)
+                continue
+            before = self._codec.counters.received
+            self._dispatch(m, addr, now_s)
+            if self._codec.counters.received > before:  # a handler took it
+                accepted.append(bytes(m.get_msgbuf()))
+        return accepted
 
     def close(self) -> None:
         """Persist the signing timestamp; the session must not be used afterwards."""
