@@ -67,6 +67,13 @@ class TargetMeasurement:
     source sent finite positive ones (FOLLOW_TARGET ``position_cov``), else ``None``.
     ``v_enu_m_s`` / ``a_enu_m_s2`` are ``None`` when the source did not provide them.
     ``source_msg`` is the MAVLink message name it came from.
+
+    ``arrival_s`` is the loop time the observation is from: its arrival, or on a signed
+    link its arrival minus ``sender_age_s``, the age its sender's signing timestamp
+    gives it beyond the clock-offset tolerance
+    (:data:`companion.mavlink.target_session.SENDER_CLOCK_TOLERANCE_S`), so that a
+    packet a relay held back is as old as it really is (``now - arrival_s`` is the
+    target's age for ``target_timeout``).
     """
 
     arrival_s: float
@@ -76,6 +83,7 @@ class TargetMeasurement:
     a_enu_m_s2: np.ndarray | None
     position_var_m2: np.ndarray | None
     source_msg: str
+    sender_age_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("p_enu_m", "v_enu_m_s", "a_enu_m_s2", "position_var_m2"):
@@ -267,6 +275,10 @@ class LinkCounters:
 
     received: int = 0
     rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_REASONS, 0))
+    # of the ``invalid_values``: own positions refused as a jump no vehicle can make
+    # (companion.mavlink.plausibility; the rejected keys stay those of docs/spec/cli.md)
+    implausible: int = 0
 
     def as_dict(self) -> dict[str, object]:
-        return {"received": self.received, "rejected": dict(self.rejected)}
+        return {"received": self.received, "rejected": dict(self.rejected),
+                "implausible": self.implausible}

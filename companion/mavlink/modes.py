@@ -5,16 +5,26 @@ docs/spec/mavlink-notes.md "Modes": decoded with pymavlink's tables
 normalized to ``offboard`` (PX4 OFFBOARD, ArduPilot GUIDED), ``hold`` (PX4 AUTO.LOITER,
 ArduPilot LOITER and BRAKE), ``takeoff``, ``land``, ``rtl``, else the raw name. A
 heartbeat without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED reads as ``unknown``.
+
+:class:`ModeConfirmation` decides when a heartbeat's mode becomes the session's mode:
+on an unsigned link one spoofed heartbeat must not end an engagement (see its
+docstring).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.mavlink.protocol import SessionError
 
-__all__ = ["decode_mode", "mode_command_params"]
+__all__ = ["MODE_CONFIRM_MIN_S", "ModeClaim", "ModeConfirmation", "decode_mode",
+           "mode_command_params", "normalized_request"]
+
+MODE_CONFIRM_MIN_S = 0.5  # a confirming heartbeat comes at least this long after the claim
+NORMALIZED_MODES = frozenset({"offboard", "hold", "takeoff", "land", "rtl"})
 
 # normalized name -> pymavlink table name, per dialect (docs/spec/mavlink-notes.md "Modes")
 _PX4_NORMALIZED = {"OFFBOARD": "offboard", "LOITER": "hold", "TAKEOFF": "takeoff",
@@ -71,3 +81,77 @@ def mode_command_params(autopilot: str, mode: str, armed: bool,
             raise ValueError(f"ArduPilot has no mode {mode!r}")
         return float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(table[name]), 0.0
     raise SessionError(f"cannot set a mode on autopilot {autopilot!r}")
+
+
+def normalized_request(autopilot: str, mode: str) -> str:
+    """The normalized name a heartbeat shows once a requested ``mode`` (normalized or
+    raw: ``GUIDED``, ``LOITER``, ``BRAKE``) is in force."""
+    if mode in NORMALIZED_MODES:
+        return mode
+    table = _PX4_NORMALIZED if autopilot == "px4" else _ARDUPILOT_NORMALIZED
+    return table.get(mode, mode)
+
+
+@dataclass(frozen=True)
+class ModeClaim:
+    """A heartbeat's mode that waits for its confirmation."""
+
+    mode: str
+    raw: str
+    since_s: float
+
+
+class ModeConfirmation:
+    """When a vehicle heartbeat's mode becomes the session's ``mode``.
+
+    * The first heartbeat's mode, and a heartbeat that repeats the current mode, are
+      taken as they are.
+    * A mode the companion asked for (DO_SET_MODE, NAV_TAKEOFF, NAV_LAND, NAV_RTL) and
+      the autopilot acknowledged (COMMAND_ACK ACCEPTED, :meth:`acknowledged`) is taken
+      at the first heartbeat that shows it, so that ``start_offboard`` and ``hold`` keep
+      their speed (once, then it needs an acknowledgement again).
+    * Any other mode (the pilot's, or an impostor's) is only a :class:`ModeClaim` until
+      the vehicle's next heartbeat (same system and component: the session gates them)
+      shows the same mode at least :data:`MODE_CONFIRM_MIN_S` later; a heartbeat with
+      another mode in between cancels the claim. A single spoofed heartbeat, or two in
+      one burst, therefore never changes the mode; the genuine 1 Hz heartbeat almost
+      always lands between two spoofed ones (signing is the real defence on a hostile
+      network). A pilot's mode change shows after about one heartbeat period.
+    """
+
+    def __init__(self, min_gap_s: float = MODE_CONFIRM_MIN_S) -> None:
+        self.min_gap_s = min_gap_s
+        self.requested: str | None = None  # normalized mode of the last request
+        self.acked: str | None = None  # requested and acknowledged, not yet seen
+        self.claim: ModeClaim | None = None
+        self.unconfirmed = 0  # heartbeats whose mode was not (yet) taken
+
+    def request(self, mode: str) -> None:
+        """The companion asked for ``mode`` (normalized)."""
+        self.requested = mode
+
+    def acknowledged(self) -> ModeClaim | None:
+        """The last request was accepted; a claim of that mode is returned to be taken."""
+        self.acked = self.requested
+        claim = self.claim
+        if claim is not None and claim.mode == self.acked:
+            self.claim, self.acked = None, None
+            return claim
+        return None
+
+    def decide(self, current: str | None, mode: str, raw: str, now_s: float) -> bool:
+        """Whether a vehicle heartbeat claiming ``mode`` changes ``current`` now."""
+        if current is None or mode == current:
+            self.claim = None
+            return True
+        if mode == self.acked:
+            self.claim, self.acked = None, None
+            return True
+        claim = self.claim
+        if claim is not None and claim.mode == mode and now_s - claim.since_s >= self.min_gap_s:
+            self.claim = None
+            return True
+        if claim is None or claim.mode != mode:
+            self.claim = ModeClaim(mode, raw, now_s)
+        self.unconfirmed += 1
+        return False

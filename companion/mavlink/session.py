@@ -17,7 +17,18 @@ It follows ``docs/spec/mavlink-notes.md``:
 * Modes ("Modes"): :mod:`companion.mavlink.modes` decodes a heartbeat's mode and
   normalizes it (``offboard``, ``hold``, ``takeoff``, ``land``, ``rtl``, else the raw
   name; ``unknown`` without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED); changes go out as
-  MAV_CMD_DO_SET_MODE.
+  MAV_CMD_DO_SET_MODE. Mode changes are confirmed
+  (:class:`~companion.mavlink.modes.ModeConfirmation`): a mode the companion requested
+  and the autopilot acknowledged is taken at the first heartbeat showing it; any other
+  mode only when the vehicle's next heartbeat (same system and component, at least
+  0.5 s later) shows it too, so one spoofed heartbeat never changes ``status.mode``.
+* Own telemetry gets the target's scrutiny: only the vehicle's system and component
+  (1); LOCAL_POSITION_NED in ``time_boot_ms`` order where 0 is no free pass and a stamp
+  may not lead the arrival clock by more than 2 s
+  (:class:`~companion.mavlink.stamp_order.StampOrder`; a reboot is adopted after five
+  consistent samples); a position jump beyond 60 m/s x elapsed + 25 m is refused and
+  counted in ``rejected.invalid_values`` and ``implausible``
+  (:mod:`companion.mavlink.plausibility`).
 * Commands ("Modes", :mod:`companion.mavlink.commands`): COMMAND_LONG, 4 tries 0.5 s
   apart, resolved by COMMAND_ACK. There are no futures here: ``send_command`` returns
   a ``command_id`` and a :class:`~companion.mavlink.events.CommandAcked` or
@@ -33,7 +44,8 @@ It follows ``docs/spec/mavlink-notes.md``:
 This module keeps the session's state and its message handlers; decoding and
 rejecting (:mod:`companion.mavlink.datagram`), sanity gates
 (:mod:`companion.mavlink.validation`, :mod:`companion.mavlink.stamp_order`) and
-message building (:mod:`companion.mavlink.outgoing`) have their own modules.
+message building (:mod:`companion.mavlink.outgoing`) and the outgoing verbs
+(:mod:`companion.mavlink.session_commands`) have their own modules.
 
 Two kinds of error (docs/spec/style-anchors.md §1): a peer's fault (bad CRC, truncation, unknown
 message, NaN, a message from another system) becomes a ``MessageRejected`` event plus a
@@ -54,13 +66,12 @@ packets are accepted without checking their signature.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.mavlink.codec import MavlinkCodec
-from companion.mavlink.commands import PendingCommand, PendingParam, PendingRequests
+from companion.mavlink.commands import PendingRequests
 from companion.mavlink.datagram import MAX_EVENTS, DatagramSession, EventQueue
 from companion.mavlink.events import (
     ArmedChanged,
@@ -75,14 +86,12 @@ from companion.mavlink.events import (
     VehicleTelemetry,
     VehicleTelemetryUpdated,
 )
-from companion.mavlink.modes import decode_mode, mode_command_params
-from companion.mavlink.outgoing import (
-    command_long_params,
-    statustext_messages,
-    takeoff_params,
-    velocity_setpoint,
-    velocity_values,
+from companion.mavlink.modes import (
+    ModeConfirmation,
+    decode_mode,
+    mode_command_params,
 )
+from companion.mavlink.plausibility import MotionGate
 from companion.mavlink.protocol import (
     AUTOPILOT_COMPONENT_ID,
     AUTOPILOT_NAMES,
@@ -103,8 +112,14 @@ from companion.mavlink.protocol import (
     heartbeat_message,
     next_heartbeat_s,
 )
+from companion.mavlink.session_commands import CommandVerbs
 from companion.mavlink.signing import Signer
-from companion.mavlink.stamp_order import UINT32_MS, StampOrder, order_rejection
+from companion.mavlink.stamp_order import (
+    UINT32_MS,
+    VEHICLE_MAX_LEAD_MS,
+    StampOrder,
+    order_rejection,
+)
 from companion.mavlink.timesync import (
     LOSS_WINDOW,
     RTT_MAX_S,
@@ -130,7 +145,7 @@ __all__ = ["AUTOPILOT_COMPONENT_ID", "AUTOPILOT_NAMES", "COMMAND_RETRY_S", "COMM
            "SessionError", "SessionStatus", "StampOrder", "decode_mode", "mode_command_params"]
 
 
-class MavlinkSession(DatagramSession):
+class MavlinkSession(CommandVerbs, DatagramSession):
     """The protocol core of the vehicle link. See the module docstring."""
 
     def __init__(self, *, now_s: float = 0.0, system_id: int = DEFAULT_SYSTEM_ID,
@@ -164,7 +179,10 @@ class MavlinkSession(DatagramSession):
         self.params: dict[str, float] = {}
         self.last_setpoint_s: float | None = None
         self._round_trips = RoundTripMeter(now_s)
-        self._position_order = StampOrder(UINT32_MS)
+        self._position_order = StampOrder(UINT32_MS, max_lead_ms=VEHICLE_MAX_LEAD_MS,
+                                          zero_unstamped=False)
+        self._position_gate = MotionGate()
+        self._modes = ModeConfirmation()
 
     # ------------------------------------------------------------------ the four verbs
     # (receive_datagram, next_event: DatagramSession)
@@ -239,118 +257,7 @@ class MavlinkSession(DatagramSession):
         """The link's one-way loss (:attr:`RoundTripMeter.loss`); None before 5 resolved."""
         return self._round_trips.loss
 
-    # ------------------------------------------------------------------ commands out
-
-    def send_command(self, command: int, params: Sequence[float] = (), *, now_s: float,
-                     target_component: int = AUTOPILOT_COMPONENT_ID) -> int:
-        """Queue a COMMAND_LONG (retried 4 x 0.5 s); returns its ``command_id``.
-
-        ``params`` are p1..p7 (missing ones are 0). A second command with the same
-        MAV_CMD while the first still waits supersedes it (COMMAND_ACK does not say
-        which one it answers): the first ends with ``CommandTimedOut(reason=
-        "superseded")``.
-        """
-        target = (self._require_vehicle(), target_component)
-        cmd = PendingCommand(self._new_id(), int(command), command_long_params(params),
-                             target, 1, now_s + COMMAND_RETRY_S)
-        superseded = self._requests.add_command(cmd)
-        if superseded is not None:
-            self._events.put(superseded)
-        self._queue(cmd.message(confirmation=0))
-        return cmd.command_id
-
-    def set_mode(self, mode: str, *, now_s: float) -> int:
-        """MAV_CMD_DO_SET_MODE for a normalized (``offboard``, ``hold``, ...) or raw name."""
-        self._require_vehicle()
-        params = mode_command_params(self.autopilot or "generic", mode, self.armed,
-                                     self.vehicle_type)
-        return self.send_command(mavlink2.MAV_CMD_DO_SET_MODE, params, now_s=now_s)
-
-    def arm(self, *, now_s: float) -> int:
-        """MAV_CMD_COMPONENT_ARM_DISARM p1 = 1 (docs/spec/mavlink-notes.md "Modes")."""
-        return self.send_command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), now_s=now_s)
-
-    def disarm(self, *, now_s: float) -> int:
-        return self.send_command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), now_s=now_s)
-
-    def takeoff(self, alt_m: float, *, now_s: float) -> int:
-        """MAV_CMD_NAV_TAKEOFF (22), the last step of a take-off (docs/spec/mavlink-notes.md
-        "Modes").
-
-        PX4 reads the altitude from MIS_TAKEOFF_ALT, which the caller sets first with
-        :meth:`set_param` and its PARAM_VALUE echo; p7 (AMSL) is NaN, as MAVSDK sends.
-        ArduPilot takes the relative altitude in p7 (the caller switches to GUIDED and
-        arms first).
-        """
-        if not (math.isfinite(alt_m) and alt_m > 0.0):
-            raise ValueError(f"take-off altitude must be positive, got {alt_m}")
-        self._require_vehicle()
-        return self.send_command(mavlink2.MAV_CMD_NAV_TAKEOFF,
-                                 takeoff_params(self.autopilot, alt_m), now_s=now_s)
-
-    def land(self, *, now_s: float) -> int:
-        """MAV_CMD_NAV_LAND (21) at the current position."""
-        nan = math.nan
-        return self.send_command(mavlink2.MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, nan, nan, nan, nan),
-                                 now_s=now_s)
-
-    def request_message_interval(self, message_id: int, rate_hz: float, *,
-                                 now_s: float) -> int:
-        """MAV_CMD_SET_MESSAGE_INTERVAL (511): ask the vehicle to stream a message."""
-        if not (math.isfinite(rate_hz) and rate_hz > 0.0):
-            raise ValueError(f"rate must be positive, got {rate_hz}")
-        return self.send_command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                 (float(message_id), 1e6 / rate_hz), now_s=now_s)
-
-    def set_param(self, name: str, value: float, *, now_s: float,
-                  param_type: int = mavlink2.MAV_PARAM_TYPE_REAL32) -> int:
-        """PARAM_SET, retried until the PARAM_VALUE echo of ``name``; returns a request id."""
-        if not (0 < len(name) <= 16 and name.isascii()):
-            raise ValueError(f"bad parameter name {name!r}")
-        if not math.isfinite(value):
-            raise ValueError(f"parameter value must be finite, got {value}")
-        target = (self._require_vehicle(), AUTOPILOT_COMPONENT_ID)
-        p = PendingParam(self._new_id(), name, float(value), param_type, target, 1,
-                         now_s + COMMAND_RETRY_S)
-        self._requests.add_param(p)
-        self._queue(p.message())
-        return p.request_id
-
-    def send_velocity_ned(self, v_ned_m_s: Sequence[float] | np.ndarray,
-                          yaw_rad: float | None = None, *, now_s: float) -> None:
-        """SET_POSITION_TARGET_LOCAL_NED, frame 1, mask 3527 (2503 with a yaw)."""
-        v = velocity_values(v_ned_m_s, yaw_rad)
-        target = (self._require_vehicle(), AUTOPILOT_COMPONENT_ID)
-        self._queue(velocity_setpoint(self._time_boot_ms(now_s), target, v, yaw_rad))
-        self.last_setpoint_s = now_s
-
-    def send_statustext(self, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO, *,
-                        now_s: float) -> None:
-        """STATUSTEXT; text longer than 50 bytes goes out in MAVLink 2 chunks."""
-        del now_s  # no time stamp in STATUSTEXT; kept for a uniform signature
-        messages, self._statustext_id = statustext_messages(text, severity,
-                                                            self._statustext_id)
-        for msg in messages:
-            self._queue(msg)
-
     # ------------------------------------------------------------------ internals
-
-    def _new_id(self) -> int:
-        i = self._next_id
-        self._next_id += 1
-        return i
-
-    def _require_vehicle(self) -> int:
-        if self.vehicle_system is None:
-            raise SessionError("no vehicle heard yet: wait for its heartbeat first")
-        return self.vehicle_system
-
-    def _time_boot_ms(self, now_s: float) -> int:
-        return int(max(0.0, now_s - self._start_s) * 1000.0) % (1 << 32)
-
-    def _queue(self, msg: mavlink2.MAVLink_message) -> None:
-        self._out.append((self._codec.pack(msg), self.vehicle_addr))
-
     def _accept(self) -> None:
         self._codec.counters.received += 1
 
@@ -415,11 +322,16 @@ class MavlinkSession(DatagramSession):
         armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         self._events.put(HeartbeatReceived(sys_id, comp_id, self.autopilot, mode, armed, raw,
                                            m.base_mode, m.custom_mode, m.type))
-        if mode != self.mode:
-            self._events.put(ModeChanged(self.mode, mode))
+        if self._modes.decide(self.mode, mode, raw, now_s):  # else: waits to be confirmed
+            self._take_mode(mode, raw)
         if armed != self.armed or not seen_before:
             self._events.put(ArmedChanged(armed))
-        self.mode, self.mode_raw, self.armed = mode, raw, armed
+        self.armed = armed
+
+    def _take_mode(self, mode: str, raw: str) -> None:
+        if mode != self.mode:
+            self._events.put(ModeChanged(self.mode, mode))
+        self.mode, self.mode_raw = mode, raw
 
     def _on_local_position(self, m: mavlink2.MAVLink_message, now_s: float) -> None:
         p = np.array([m.x, m.y, m.z], dtype=float)
@@ -428,10 +340,16 @@ class MavlinkSession(DatagramSession):
         if problem is not None:
             self._reject("invalid_values", problem, m)
             return
-        why = self._position_order.check(int(m.time_boot_ms))
-        if why is not None:  # a duplicate or reordered sample: never overwrite newer data
+        jump = self._position_gate.problem(p, now_s)
+        if jump is not None:  # no vehicle moves like that: an impostor or a glitch
+            self._codec.counters.implausible += 1
+            self._reject("invalid_values", f"LOCAL_POSITION_NED implausible: {jump}", m)
+            return
+        why = self._position_order.check(int(m.time_boot_ms), now_s)
+        if why is not None:  # a duplicate, reordered or forged stamp: never overwrites
             self._reject(order_rejection(why), f"LOCAL_POSITION_NED {why}", m)
             return
+        self._position_gate.take(p, now_s)
         self._accept()
         self.telemetry = VehicleTelemetry(now_s, p, v, int(m.time_boot_ms))
         self._events.put(VehicleTelemetryUpdated(self.telemetry))
@@ -454,6 +372,10 @@ class MavlinkSession(DatagramSession):
         acked = self._requests.on_command_ack(m.command, m.result, now_s)
         if acked is not None:
             self._events.put(acked)
+            if acked.command in _MODE_COMMANDS and acked.result == mavlink2.MAV_RESULT_ACCEPTED:
+                claim = self._modes.acknowledged()  # the vehicle may have shown it already
+                if claim is not None:
+                    self._take_mode(claim.mode, claim.raw)
 
     def _on_param_value(self, m: mavlink2.MAVLink_message, now_s: float) -> None:
         name = text_field(m.param_id, "ascii")
@@ -480,6 +402,8 @@ class MavlinkSession(DatagramSession):
                                     m.get_srcComponent()))
 
 
+_MODE_COMMANDS = frozenset({mavlink2.MAV_CMD_DO_SET_MODE, mavlink2.MAV_CMD_NAV_TAKEOFF,
+                            mavlink2.MAV_CMD_NAV_LAND})
 _HANDLERS = {
     "LOCAL_POSITION_NED": MavlinkSession._on_local_position,
     "EXTENDED_SYS_STATE": MavlinkSession._on_extended_sys_state,

@@ -224,7 +224,9 @@ def test_px4_modes(custom, normalized, raw):
     s.receive_datagram(peer.heartbeat(PX4, CUSTOM | ARMED, custom), VEHICLE, 0.5)
     (hb,) = [e for e in drain(s) if isinstance(e, HeartbeatReceived)]
     assert (hb.mode, hb.mode_raw, hb.armed, hb.autopilot) == (normalized, raw, True, "px4")
-    assert s.status(0.5).mode == normalized
+    assert s.status(0.5).mode == "unknown"  # a new mode waits for the next heartbeat
+    s.receive_datagram(peer.heartbeat(PX4, CUSTOM | ARMED, custom), VEHICLE, 1.5)
+    assert s.status(1.5).mode == normalized
 
 
 @pytest.mark.parametrize(("custom", "normalized", "raw"), [
@@ -239,6 +241,7 @@ def test_ardupilot_modes(custom, normalized, raw):
     assert decode_mode("ardupilot", CUSTOM, custom) == (normalized, raw)
     s, peer, _ = connected_session(ARDUPILOT)
     s.receive_datagram(peer.heartbeat(ARDUPILOT, CUSTOM, custom), VEHICLE, 0.5)
+    s.receive_datagram(peer.heartbeat(ARDUPILOT, CUSTOM, custom), VEHICLE, 1.5)
     assert (s.mode, s.mode_raw, s.armed) == (normalized, raw, False)
 
 
@@ -251,6 +254,7 @@ def test_mode_and_armed_changes_are_events():
     s, peer, _ = connected_session(PX4, CUSTOM, PX4_HOLD)
     s.receive_datagram(peer.heartbeat(PX4, CUSTOM | ARMED, PX4_HOLD), VEHICLE, 1.0)
     s.receive_datagram(peer.heartbeat(PX4, CUSTOM | ARMED, PX4_OFFBOARD), VEHICLE, 2.0)
+    s.receive_datagram(peer.heartbeat(PX4, CUSTOM | ARMED, PX4_OFFBOARD), VEHICLE, 3.0)
     changes = [e for e in drain(s) if isinstance(e, ModeChanged | ArmedChanged)]
     assert changes == [ArmedChanged(True), ModeChanged("hold", "offboard")]
 
@@ -580,7 +584,7 @@ def test_counters_have_the_cli_keys():
     s = MavlinkSession()
     assert s.counters() == {"received": 0, "rejected": {
         "malformed": 0, "unsigned": 0, "bad_signature": 0, "replayed": 0,
-        "invalid_values": 0, "gated": 0}}
+        "invalid_values": 0, "gated": 0}, "implausible": 0}
 
 
 # ----------------------------------------------------------------------------- timesync
