@@ -17,6 +17,8 @@ little endian, 10 us units since 2015-01-01 00:00 UTC) and the first 6 bytes of
   with a high timestamp would block the genuine stream). :meth:`Signer.check` returns
   ``"unsigned"``, ``"bad_signature"`` or ``"replayed"`` (the ``rejected`` counters of
   docs/spec/cli.md) or ``None``; the stream timestamp moves only after the signature verified.
+  :meth:`Signer.sender_age_s` tells how old an authenticated packet is by its sender's
+  signing clock (a relay that holds authentic packets back cannot hide their age).
 
 The key is held in a private attribute and never appears in a repr, message or log.
 
@@ -256,6 +258,17 @@ class Signer:
             return "replayed"
         self._streams[stream] = ts
         return None
+
+    def sender_age_s(self, packet: bytes | bytearray) -> float | None:
+        """How old a signed packet is by its sender's clock: our wall clock in signing
+        units (the time base :class:`SigningTimestamps` starts from) minus the packet's
+        signing timestamp, in seconds (negative when the sender's clock is ahead);
+        None for a packet without a signature trailer."""
+        if (len(packet) < _V2_HEADER + 2 + TRAILER_BYTES or packet[0] != _V2_MARKER
+                or not packet[2] & mavlink2.MAVLINK_IFLAG_SIGNED):
+            return None
+        ts = int.from_bytes(packet[-12:-6], "little")
+        return (signing_time(self._clock()) - ts) / UNITS_PER_S
 
     def close(self) -> None:
         self.timestamps.close()

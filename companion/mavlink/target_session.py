@@ -29,10 +29,21 @@ impossible values count as ``invalid_values``; broken packets as ``malformed``; 
 replayed packets count as ``unsigned``, ``bad_signature`` and ``replayed`` and never
 become a measurement. None of these raise. The session also sends our heartbeat at
 1 Hz, so that a target source listening with ``udpin`` learns where we are.
+
+Staleness by the sender's clock (signed links only): an authentic packet that a relay
+held back arrives "fresh". Its signing timestamp is the sender's clock (10 us units since
+2015-01-01 UTC, docs/spec/mavlink-notes.md "Message signing"); judged against our own
+signing clock (the wall clock :class:`~companion.mavlink.signing.SigningTimestamps`
+starts from), an age beyond :data:`SENDER_CLOCK_TOLERANCE_S` (0.5 s, the clock offset we
+allow between two NTP- or GPS-disciplined machines) is taken off the measurement's
+``arrival_s`` and kept in ``sender_age_s``; :attr:`TargetSession.aged` counts those
+measurements. An 8 s old packet is therefore 8 s old for ``target_timeout``. Ages are at
+most 60 s: older packets are refused as ``replayed`` already.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -55,14 +66,15 @@ from companion.mavlink.validation import MAX_POSITION_M, MAX_SPEED_M_S, all_fini
 from guidance.frames import ned_to_enu
 from guidance.geodesy import GeodeticOrigin
 
-__all__ = ["CAP_ACCELERATION", "CAP_POSITION", "CAP_VELOCITY", "TargetMeasurement",
-           "TargetSession"]
+__all__ = ["CAP_ACCELERATION", "CAP_POSITION", "CAP_VELOCITY", "SENDER_CLOCK_TOLERANCE_S",
+           "TargetMeasurement", "TargetSession"]
 
 CAP_POSITION = 1 << 0  # FOLLOW_TARGET est_capabilities bits (docs/spec/mavlink-notes.md)
 CAP_VELOCITY = 1 << 1
 CAP_ACCELERATION = 1 << 2
 MAX_ACCEL_M_S2 = 200.0
 PEER_COMPONENT_ID = 1  # a peer vehicle's position comes from its autopilot
+SENDER_CLOCK_TOLERANCE_S = 0.5  # sender-clock age we allow before it counts (offset)
 
 _NED_TO_ENU_AXES = [1, 0, 2]  # a per-axis variance only changes its order
 
@@ -96,6 +108,7 @@ class TargetSession(DatagramSession):
         self.latest: TargetMeasurement | None = None
         self.measurements = 0
         self.fields_dropped = 0  # impossible optional fields (acc) dropped, message kept
+        self.aged = 0  # measurements older by their sender's signing clock than allowed
         self.peer_system_ids = frozenset(int(i) for i in peer_system_ids) - {target_system_id}
         self.peers: dict[int, TargetMeasurement] = {}  # latest state of each peer vehicle
         # each message type's own timestamps must move forward (FOLLOW_TARGET's uint64
@@ -146,9 +159,22 @@ class TargetSession(DatagramSession):
             self._reject(order_rejection(why), f"{kind} {why}", m)
             return
         self._codec.counters.received += 1
+        meas = self._aged(meas, m)
         self.latest = meas
         self.measurements += 1
         self._events.put(TargetMeasured(meas))
+
+    def _aged(self, meas: TargetMeasurement, m: mavlink2.MAVLink_message,
+              ) -> TargetMeasurement:
+        """The measurement as old as its sender's signing clock says (module docstring)."""
+        signer = self._codec.signer
+        age = None if signer is None else signer.sender_age_s(m.get_msgbuf())
+        if age is None or age <= SENDER_CLOCK_TOLERANCE_S:
+            return meas
+        excess = age - SENDER_CLOCK_TOLERANCE_S
+        self.aged += 1
+        return dataclasses.replace(meas, arrival_s=meas.arrival_s - excess,
+                                   sender_age_s=excess)
 
     def _on_peer(self, m: mavlink2.MAVLink_message, now_s: float) -> None:
         if m.get_srcComponent() != PEER_COMPONENT_ID:
@@ -168,7 +194,7 @@ class TargetSession(DatagramSession):
             self._reject(order_rejection(why), f"peer GLOBAL_POSITION_INT {why}", m)
             return
         self._codec.counters.received += 1
-        self.peers[m.get_srcSystem()] = state
+        self.peers[m.get_srcSystem()] = self._aged(state, m)
 
     def _local_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
         if not (all_finite(lat_deg, lon_deg, alt_m) and abs(lat_deg) <= 90.0
