@@ -9,7 +9,10 @@ offline simulator) or a chunk of seeds at once with :func:`fly_batch` (the locks
 engine, :mod:`companion.campaign.lockstep`, which :func:`batch_reason` says it can fly);
 :class:`CampaignResult` (:mod:`companion.campaign.result`) holds the outcomes and their
 ``--json`` summary, and :func:`plot_campaign` (:mod:`companion.campaign.plot`) draws
-their histograms.
+their histograms. A campaign runs in bounded memory (:mod:`companion.campaign.chunking`
+generates its tasks lazily, :mod:`companion.campaign.tally` folds the outcomes in as
+they arrive) and stops early on a :class:`StopFlag` (:mod:`companion.campaign.stop`,
+set by SIGINT / SIGTERM in ``parnav campaign``) with a partial result.
 """
 
 from companion.campaign.backends import (
@@ -23,6 +26,8 @@ from companion.campaign.backends import (
 from companion.campaign.lockstep import batch_reason, fly_batch
 from companion.campaign.outcome import RunOutcomes, VehicleOutcome, fly, summarize, with_seed
 from companion.campaign.plan import (
+    POINTS_MAX,
+    RUNS_MAX,
     CampaignInputError,
     CampaignPlan,
     PointSpec,
@@ -35,16 +40,25 @@ from companion.campaign.plan import (
     set_key_path,
 )
 from companion.campaign.plot import plot_campaign
-from companion.campaign.result import CampaignResult
+from companion.campaign.result import PER_RUN_MAX, CampaignResult
+from companion.campaign.stop import CampaignStopped, StopFlag, stop_on_signals
+from companion.campaign.tally import VALUES_MAX, Tally
 
 __all__ = [
     "BACKENDS",
+    "PER_RUN_MAX",
+    "POINTS_MAX",
+    "RUNS_MAX",
+    "VALUES_MAX",
     "CampaignInputError",
     "CampaignPlan",
     "CampaignResult",
+    "CampaignStopped",
     "PointSpec",
     "RunOutcomes",
+    "StopFlag",
     "Sweep",
+    "Tally",
     "VehicleOutcome",
     "batch_reason",
     "default_workers",
@@ -61,6 +75,7 @@ __all__ = [
     "run_local",
     "run_ray",
     "set_key_path",
+    "stop_on_signals",
     "summarize",
     "with_seed",
 ]

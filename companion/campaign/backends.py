@@ -24,30 +24,45 @@ instance; every node needs the same parnav installed (``pip install 'parnav[ray]
 from __future__ import annotations
 
 import contextlib
-import math
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from types import ModuleType
 
+from companion.campaign.chunking import (
+    CHUNK_LIMIT,
+    CHUNK_MAX,
+    LOCKSTEP_CHUNK_MAX,
+    LOCKSTEP_MIN_RUNS,
+    Chunk,
+    Part,
+    chunks,
+    iter_chunks,
+    task_count_at_least,
+)
 from companion.campaign.lockstep import fly_batch
 from companion.campaign.outcome import RunOutcomes, fly
 from companion.campaign.plan import CampaignInputError, CampaignPlan, PointSpec
-from companion.campaign.result import CampaignResult
+from companion.campaign.result import CampaignResult, Collector, keep_per_run
+from companion.campaign.stop import POLL_S, CampaignStopped, StopFlag
 from companion.mission.model import Mission
 from companion.navigation.scenario import MissionInputError, target_path
 from companion.navigation.world import occupancy_for
 from obstacles.occupancy import OccupancyMap
 
+__all__ = ["BACKENDS", "CHUNK_LIMIT", "CHUNK_MAX", "IN_FLIGHT_PER_WORKER",
+           "LOCKSTEP_CHUNK_MAX", "LOCKSTEP_MIN_RUNS", "Chunk", "Part", "chunks",
+           "default_workers", "run_campaign", "run_chunk", "run_local", "run_ray"]
+
 BACKENDS = ("local", "ray")
-CHUNK_MAX = 16
-LOCKSTEP_CHUNK_MAX = 256
-# a lockstep group with fewer runs is flown one by one: the engine's fixed cost per
-# step (a few hundred numpy calls) exceeds what one to three engagements cost alone
-LOCKSTEP_MIN_RUNS = 4
+# tasks handed to the pool (or Ray) ahead of the results: enough to keep every worker
+# busy, few enough that a huge plan never sits in a queue (and a stop has little to cancel)
+IN_FLIGHT_PER_WORKER = 2
+# how long stopped pool workers get to exit on SIGTERM before they are killed
+TERMINATE_S = 1.0
 Progress = Callable[[int], None]  # called with the number of runs just finished
 
 _CACHE: dict[str, tuple[Mission, OccupancyMap | None]] = {}
@@ -78,42 +93,21 @@ def _built(point: PointSpec) -> tuple[Mission, OccupancyMap | None]:
     return mission, occupancy
 
 
-@dataclass(frozen=True)
-class Part:
-    """Consecutive seeds of one grid point inside a chunk."""
-
-    point: int  # index into plan.points
-    start: int  # run index of the first seed
-    stop: int
-    counts: int  # runs this part stands for (runs for a noise-free point flown once)
-
-
-@dataclass(frozen=True)
-class Chunk:
-    """One task: parts of one point, or, for the lockstep engine, parts of grid points
-    that differ only in the target's motion (one batch)."""
-
-    parts: tuple[Part, ...]
-    lockstep: bool = False  # flown by the lockstep engine (else one by one)
-
-    @property
-    def counts(self) -> int:
-        return sum(part.counts for part in self.parts)
-
-
 def run_chunk(points: tuple[PointSpec, ...], seeds: tuple[range, ...], lockstep: bool = True,
+              stop: Callable[[], bool] | None = None,
               ) -> tuple[list[list[RunOutcomes]], dict[str, int]]:
     """Fly each part's ``seeds`` (in order) at its grid point ``points[i]``: in one
     lockstep batch where the points allow it (``lockstep`` and every
     ``lockstep_reason`` None), each diverted run and every other point one by one.
     Returns the outcomes per part in seed order and the count of engagements per engine
-    (``CampaignResult.engine``); bad input as CampaignInputError."""
+    (``CampaignResult.engine``); bad input as CampaignInputError. ``stop`` (in this
+    process only) is checked by the lockstep engine between steps: CampaignStopped."""
     built = [_built(point) for point in points]
     if lockstep and all(point.lockstep_reason is None for point in points):
         rows = [(i, seed) for i, part in enumerate(seeds) for seed in part]
         try:
             batch = fly_batch(built[0][0], [seed for _, seed in rows],
-                              [built[i][0].target for i, _ in rows])
+                              [built[i][0].target for i, _ in rows], stop=stop)
         except MissionInputError:  # a target that cannot be flown: name its point
             for point, (mission, _) in zip(points, built, strict=True):
                 with _named(point, MissionInputError):
@@ -148,140 +142,139 @@ def _named(point: PointSpec, error: type[Exception]) -> Iterator[None]:
             [f"{point.file}: {exc}" + (f" (with {note})" if note else "")]) from None
 
 
-def chunks(plan: CampaignPlan, chunk: int | None, workers: int,
-           lockstep: bool = True, single_chunk: int | None = None) -> list[Chunk]:
-    """The plan's tasks, unless ``chunk`` says otherwise:
-
-    * a point flown one by one: consecutive seeds, about four chunks per worker (at
-      most ``CHUNK_MAX`` runs each, so the progress bar moves; ``single_chunk``
-      replaces this default); a noise-free point is one engagement standing for all;
-    * points the lockstep engine flies: grouped by ``lockstep_group`` (the same
-      mission but for the target's motion), every group's runs (a noise-free point's
-      one engagement) cut into an even share per worker, at most
-      ``LOCKSTEP_CHUNK_MAX`` (the engine's cost per run falls with the batch); a group
-      of fewer than ``LOCKSTEP_MIN_RUNS`` runs is flown one by one instead. Which
-      engine flies a run depends on the plan, never on the workers or the chunking.
-
-    A task costs about a millisecond to hand over; a run, hundreds of them."""
-    def locked(p: PointSpec) -> bool:
-        return lockstep and p.lockstep_reason is None
-
-    noisy = sum(not p.noise_free and not locked(p) for p in plan.points)
-    step = chunk or single_chunk or max(
-        1, min(CHUNK_MAX, math.ceil(noisy * plan.runs / max(4 * workers, 1))))
-    out = []
-    groups: dict[str, list[Part]] = {}  # lockstep group -> one-run parts, in plan order
-    for p, point in enumerate(plan.points):
-        if locked(point):
-            rows = groups.setdefault(point.lockstep_group or "", [])
-            rows += ([Part(p, 0, 1, plan.runs)] if point.noise_free else
-                     [Part(p, i, i + 1, 1) for i in range(plan.runs)])
-        elif point.noise_free:
-            out.append(Chunk((Part(p, 0, 1, plan.runs),)))
-        else:
-            for start in range(0, plan.runs, step):
-                stop = min(start + step, plan.runs)
-                out.append(Chunk((Part(p, start, stop, stop - start),)))
-    for rows in groups.values():
-        if len(rows) < LOCKSTEP_MIN_RUNS:
-            out += [Chunk((part,)) for part in _merged(rows)]
-            continue
-        size = chunk or max(1, min(LOCKSTEP_CHUNK_MAX, math.ceil(len(rows) / max(workers, 1))))
-        for begin in range(0, len(rows), size):
-            out.append(Chunk(_merged(rows[begin:begin + size]), lockstep=True))
-    return out
-
-
-def _merged(rows: list[Part]) -> tuple[Part, ...]:
-    """Consecutive one-run parts of the same point as one part."""
-    parts: list[Part] = []
-    for row in rows:
-        last = parts[-1] if parts else None
-        if (last is not None and last.point == row.point and last.stop == row.start
-                and last.counts == last.stop - last.start and row.counts == 1):
-            parts[-1] = Part(last.point, last.start, row.stop, last.counts + 1)
-        else:
-            parts.append(row)
-    return tuple(parts)
-
-
 def _task(plan: CampaignPlan, c: Chunk) -> tuple[tuple[PointSpec, ...], tuple[range, ...]]:
     """``run_chunk``'s points and seed ranges for chunk ``c``."""
     return (tuple(plan.points[part.point] for part in c.parts),
             tuple(range(plan.seed + part.start, plan.seed + part.stop) for part in c.parts))
 
 
-class _Collector:
-    """Puts chunk results in seed order; replicates noise-free points."""
-
-    def __init__(self, plan: CampaignPlan) -> None:
-        self.plan = plan
-        self.runs: list[list[RunOutcomes | None]] = [[None] * plan.runs for _ in plan.points]
-        self.flown = 0
-        self.engine = {"lockstep": 0, "single": 0, "diverted": 0}
-
-    def add(self, c: Chunk, flown: tuple[list[list[RunOutcomes]], dict[str, int]]) -> None:
-        per_part, engine = flown
-        for key, n in engine.items():
-            self.engine[key] += n
-        for part, outcomes in zip(c.parts, per_part, strict=True):
-            self.flown += len(outcomes)
-            if part.counts != part.stop - part.start:  # noise-free: one stands for all
-                self.runs[part.point] = [outcomes[0]] * self.plan.runs
-            else:
-                self.runs[part.point][part.start:part.stop] = outcomes
-
-    def result(self, backend: str, wall_s: float) -> CampaignResult:
-        assert all(r is not None for point in self.runs for r in point)
-        return CampaignResult(self.plan, backend, wall_s, self.runs, self.flown,  # type: ignore[arg-type]
-                              dict(self.engine))
-
-
 def _no_progress(_: int) -> None:
     return None
 
 
-def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None = None,
-              progress: Progress | None = None, lockstep: bool = True) -> CampaignResult:
-    """Fly the plan on this machine: in this process (``workers=1``) or a process pool;
-    ``lockstep`` False flies every run with the one-engagement simulator."""
-    progress = progress or _no_progress
-    workers = default_workers() if workers is None else workers
-    todo = chunks(plan, chunk, workers, lockstep)
-    workers = max(1, min(workers, len(todo)))
-    collect = _Collector(plan)
-    t0 = time.perf_counter()
-    if workers == 1:
-        if chunk is None:  # in this process a chunk costs nothing: report every run
-            todo = chunks(plan, None, 1, lockstep, single_chunk=1)
-        for c in todo:
-            collect.add(c, run_chunk(*_task(plan, c), c.lockstep))
-            progress(c.counts)
-        return collect.result("local", time.perf_counter() - t0)
+def _worker_init() -> None:
+    """In each pool worker: Ctrl-C (SIGINT to the terminal's process group) is the
+    parent's to handle, and SIGTERM kills (the parent's handler is not inherited)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _fly_here(plan: CampaignPlan, todo: Iterator[Chunk], collect: Collector,
+              progress: Progress, stop: StopFlag) -> None:
+    """Every chunk in this process, until done or stopped (the chunk under way is
+    abandoned: its runs are not counted)."""
+    for c in todo:
+        if stop():
+            return
+        try:
+            with stop.raising():
+                flown = run_chunk(*_task(plan, c), c.lockstep, stop=stop)
+        except CampaignStopped:
+            return
+        collect.add(c.parts, flown)
+        progress(c.counts)
+
+
+def _terminate(pool: ProcessPoolExecutor) -> None:
+    """Stop the pool now: queued tasks cancelled, every worker sent SIGTERM and, after
+    ``TERMINATE_S``, SIGKILL; joined (bounded)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # before shutdown
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            proc.terminate()
+    deadline = time.monotonic() + TERMINATE_S
+    for proc in procs:
+        proc.join(timeout=max(0.0, deadline - time.monotonic()))
+    for proc in procs:
+        if proc.is_alive():
+            with contextlib.suppress(Exception):
+                proc.kill()
+            proc.join(timeout=TERMINATE_S)
+
+
+def _fly_pool(plan: CampaignPlan, todo: Iterator[Chunk], collect: Collector,
+              progress: Progress, stop: StopFlag, workers: int) -> None:
+    """Every chunk in a pool of ``workers`` processes, at most
+    ``IN_FLIGHT_PER_WORKER * workers`` submitted ahead; on a stop or an error the
+    workers are terminated at once (not waited for)."""
     import multiprocessing as mp
 
     ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    pending: dict[Future, Chunk] = {}
+    clean = False
     try:
-        pending = {pool.submit(run_chunk, *_task(plan, c), c.lockstep): c for c in todo}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                c = pending.pop(fut)
-                collect.add(c, fut.result())
-                progress(c.counts)
+        for c in todo:
+            while len(pending) >= IN_FLIGHT_PER_WORKER * workers and not stop():
+                _collect_done(pending, collect, progress)
+            if stop():
+                return
+            pending[pool.submit(run_chunk, *_task(plan, c), c.lockstep)] = c
+        while pending and not stop():
+            _collect_done(pending, collect, progress)
+        clean = not stop()
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-    return collect.result("local", time.perf_counter() - t0)
+        if clean:
+            pool.shutdown(wait=True)
+        else:
+            _terminate(pool)
 
 
-def _ray_results(plan: CampaignPlan, todo: list[Chunk], ray: ModuleType,
-                 ) -> Iterator[tuple[Chunk, tuple]]:
+def _collect_done(pending: dict[Future, Chunk], collect: Collector,
+                  progress: Progress) -> None:
+    """Wait up to ``POLL_S`` for tasks to finish and fold in those that did."""
+    done, _ = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+    for fut in done:
+        c = pending.pop(fut)
+        collect.add(c.parts, fut.result())
+        progress(c.counts)
+
+
+def run_local(plan: CampaignPlan, workers: int | None = None, chunk: int | None = None,
+              progress: Progress | None = None, lockstep: bool = True,
+              per_run: bool | None = None, stop: StopFlag | None = None) -> CampaignResult:
+    """Fly the plan on this machine: in this process (``workers=1``) or a process pool;
+    ``lockstep`` False flies every run with the one-engagement simulator. ``per_run``
+    keeps every run's outcomes (None: when the plan is small enough,
+    :func:`companion.campaign.result.keep_per_run`). When ``stop`` is set the flying
+    stops (a pool's workers are terminated) and the result is partial."""
+    progress = progress or _no_progress
+    stop = stop or StopFlag()
+    workers = default_workers() if workers is None else workers
+    collect = Collector(plan, keep_per_run(plan, per_run))
+    workers = max(1, task_count_at_least(plan, workers, chunk, workers, lockstep))
+    t0 = time.perf_counter()
+    if workers == 1:
+        # in this process a chunk costs nothing: report every run
+        _fly_here(plan, iter_chunks(plan, chunk, 1, lockstep,
+                                    single_chunk=1 if chunk is None else None),
+                  collect, progress, stop)
+    else:
+        _fly_pool(plan, iter_chunks(plan, chunk, workers, lockstep), collect, progress, stop,
+                  workers)
+    return collect.result("local", time.perf_counter() - t0, stop.signum)
+
+
+def _ray_results(plan: CampaignPlan, todo: Iterator[Chunk], ray: ModuleType, in_flight: int,
+                 stop: StopFlag) -> Iterator[tuple[Chunk, tuple]]:
+    """Chunk results as they finish, at most ``in_flight`` tasks submitted ahead; what
+    is still pending when this ends (done, stopped, an error) is cancelled."""
     remote = ray.remote(num_cpus=1, max_retries=1)(run_chunk)
-    pending = {remote.remote(*_task(plan, c), c.lockstep): c for c in todo}
+    pending: dict = {}
+    todo = iter(todo)
+    exhausted = False
     try:
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
+        while not stop():
+            while not exhausted and len(pending) < in_flight:
+                c = next(todo, None)
+                if c is None:
+                    exhausted = True
+                else:
+                    pending[remote.remote(*_task(plan, c), c.lockstep)] = c
+            if not pending:
+                return
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_S)
             for ref in done:
                 c = pending.pop(ref)
                 try:
@@ -299,15 +292,20 @@ def _ray_results(plan: CampaignPlan, todo: list[Chunk], ray: ModuleType,
 
 def run_ray(plan: CampaignPlan, address: str | None = None, workers: int | None = None,
             chunk: int | None = None, progress: Progress | None = None,
-            lockstep: bool = True) -> CampaignResult:
+            lockstep: bool = True, per_run: bool | None = None,
+            stop: StopFlag | None = None) -> CampaignResult:
     """Fly the plan on Ray: the running instance if this process has one, else
-    ``ray.init(address)`` (None: a new local instance with ``workers`` CPUs)."""
+    ``ray.init(address)`` (None: a new local instance with ``workers`` CPUs). When
+    ``stop`` is set the pending tasks are cancelled (and an instance started here is
+    shut down) and the result is partial."""
     try:
         import ray
     except ImportError:
         raise CampaignInputError(
             ["--backend ray: ray is not installed (pip install 'parnav[ray]')"]) from None
     progress = progress or _no_progress
+    stop = stop or StopFlag()
+    collect = Collector(plan, keep_per_run(plan, per_run))
     address = address or os.environ.get("RAY_ADDRESS") or None
     started = False
     if not ray.is_initialized():
@@ -320,13 +318,12 @@ def run_ray(plan: CampaignPlan, address: str | None = None, workers: int | None 
         started = True
     try:
         cpus = int(ray.cluster_resources().get("CPU", 1))
-        todo = chunks(plan, chunk, cpus, lockstep)
-        collect = _Collector(plan)
+        todo = iter_chunks(plan, chunk, cpus, lockstep)
         t0 = time.perf_counter()
-        for c, outcomes in _ray_results(plan, todo, ray):
-            collect.add(c, outcomes)
+        for c, outcomes in _ray_results(plan, todo, ray, IN_FLIGHT_PER_WORKER * cpus, stop):
+            collect.add(c.parts, outcomes)
             progress(c.counts)
-        return collect.result("ray", time.perf_counter() - t0)
+        return collect.result("ray", time.perf_counter() - t0, stop.signum)
     finally:
         if started:
             ray.shutdown()
@@ -334,9 +331,12 @@ def run_ray(plan: CampaignPlan, address: str | None = None, workers: int | None 
 
 def run_campaign(plan: CampaignPlan, backend: str = "local", workers: int | None = None,
                  chunk: int | None = None, address: str | None = None,
-                 progress: Progress | None = None, lockstep: bool = True) -> CampaignResult:
+                 progress: Progress | None = None, lockstep: bool = True,
+                 per_run: bool | None = None, stop: StopFlag | None = None,
+                 ) -> CampaignResult:
+    """Fly ``plan`` on ``backend`` (:func:`run_local`, :func:`run_ray`)."""
     if backend == "local":
-        return run_local(plan, workers, chunk, progress, lockstep)
+        return run_local(plan, workers, chunk, progress, lockstep, per_run, stop)
     if backend == "ray":
-        return run_ray(plan, address, workers, chunk, progress, lockstep)
+        return run_ray(plan, address, workers, chunk, progress, lockstep, per_run, stop)
     raise CampaignInputError([f"--backend: must be one of {', '.join(BACKENDS)}"])

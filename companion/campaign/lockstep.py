@@ -33,12 +33,13 @@ caller re-flies it with :func:`companion.campaign.plan.fly`.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from companion.campaign.outcome import RunOutcomes, VehicleOutcome
+from companion.campaign.stop import CampaignStopped
 from companion.mission.model import Mission, TargetSpec, VehicleSpec
 from companion.navigation.scenario import initial_state, target_path
 from companion.navigation.scoring import EngagementScoreBatch
@@ -81,14 +82,17 @@ Motion = tuple[np.ndarray, MeasurementModel, list[int]]  # a target path, its se
 
 
 def fly_batch(mission: Mission, seeds: Sequence[int],
-              targets: Sequence[TargetSpec] | None = None) -> list[RunOutcomes | None]:
+              targets: Sequence[TargetSpec] | None = None,
+              stop: Callable[[], bool] | None = None) -> list[RunOutcomes | None]:
     """Fly ``mission`` once per measurement seed, in lockstep; per seed the vehicles'
     outcomes (as :func:`companion.campaign.plan.fly`), None for a diverted run.
 
     ``targets`` (one per seed) replaces the mission's target motion run by run: grid
     points that differ only in the target's ``position``, ``speed``, angles or
     ``waypoints`` fly in one batch (the target's ``measurement`` is the mission's).
-    ``ValueError`` if :func:`batch_reason` names a reason."""
+    ``ValueError`` if :func:`batch_reason` names a reason. ``stop`` is called between
+    steps (a step of a 256-run batch takes milliseconds): once it returns True the
+    batch is abandoned with :class:`~companion.campaign.stop.CampaignStopped`."""
     why = batch_reason(mission)
     if why is not None:
         raise ValueError(f"the lockstep engine cannot fly this mission: {why}")
@@ -101,6 +105,8 @@ def fly_batch(mission: Mission, seeds: Sequence[int],
     fleet = [_VehicleBatch.start(mission, spec, motions, p_G) for spec in mission.vehicles]
     Ts = mission.sample_time_s
     for k in range(K):
+        if stop is not None and stop():
+            raise CampaignStopped(getattr(stop, "signum", None))
         active = [f.active(feed.diverted) for f in fleet]
         run_active = np.any(active, axis=0)
         if not run_active.any():

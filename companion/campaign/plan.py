@@ -27,6 +27,7 @@ import difflib
 import hashlib
 import itertools
 import json
+import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -47,6 +48,13 @@ from companion.mission.loader import (
 from companion.mission.model import Mission
 
 SEED_MAX = 4_294_967_295  # the mission schema's bound on target.measurement.seed
+# the most runs a campaign flies in all (runs x grid points): the plan, the chunks and
+# the summary take constant memory whatever the count (docs/campaigns.md), but a
+# billion runs is already days of CPU; past it is surely a typo
+RUNS_MAX = 1_000_000_000
+# the most grid points: every point is built and validated before the first run (a
+# fraction of a millisecond to tens of them each) and holds its YAML mapping
+POINTS_MAX = 10_000
 VEHICLE_KEYS = ("name", "position", "speed", "heading", "flight_path_angle", "radius",
                 "dynamics", "limits", "guidance")
 
@@ -310,6 +318,13 @@ def plan_campaign(raw: RawMission, lines: LineMap, file: str, base_dir: Path | N
         raise CampaignInputError([str(p) for p in exc.problems]) from None
     if runs < 1:
         raise CampaignInputError(["--runs: must be at least 1"])
+    grid_size = math.prod(len(s.values) for s in sweeps)
+    if grid_size > POINTS_MAX:
+        raise CampaignInputError([f"--sweep: {grid_size} grid points; at most {POINTS_MAX}"])
+    if runs * grid_size > RUNS_MAX:
+        raise CampaignInputError([
+            f"--runs: {runs} runs x {grid_size} grid points = {runs * grid_size} runs; "
+            f"at most {RUNS_MAX} in all"])
     seeded = [s.key for s in sweeps if list(s.parts) == ["target", "measurement", "seed"]]
     if seeded:
         raise CampaignInputError([f"--sweep {seeded[0]}: runs draw seeds seed + i; "

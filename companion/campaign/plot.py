@@ -2,7 +2,9 @@
 
 Three panels over every run and vehicle: intercept time, time over the oracle (both
 over intercepted runs) and miss distance (closest approach, all runs). With a sweep,
-one step histogram per grid point (the first ten; the rest pooled as "other").
+one step histogram per grid point (the first ten; the rest pooled as "other"). The
+values are those the result's tallies keep (:mod:`companion.campaign.tally`): every
+run's, or past its bound every k-th run's.
 """
 
 from __future__ import annotations
@@ -12,35 +14,39 @@ from pathlib import Path
 import numpy as np
 
 from companion.campaign.result import CampaignResult
+from companion.campaign.tally import Tally
 from companion.sim.plot import pyplot
 
+__all__ = ["MAX_SERIES", "plot_campaign"]
+
 MAX_SERIES = 10
+PANELS = (("intercept time (s)", "times"), ("time / oracle", "ratios"),
+          ("miss distance (m)", "misses"))
 
 
-def _series(result: CampaignResult) -> list[tuple[str, list]]:
+def _series(result: CampaignResult) -> list[tuple[str, list[Tally]]]:
     plan = result.plan
     out = []
     for p, point in enumerate(plan.points):
         label = ", ".join(f"{k}={v}" for k, v in point.overrides) or plan.mission_name
-        out.append((label, [o for run in result.runs[p] for o in run]))
+        out.append((label, list(result.tallies[p])))
     if len(out) > MAX_SERIES:
-        rest = [o for _, outcomes in out[MAX_SERIES - 1:] for o in outcomes]
+        rest = [t for _, tallies in out[MAX_SERIES - 1:] for t in tallies]
         out = [*out[: MAX_SERIES - 1], ("other points", rest)]
     return out
+
+
+def _values(tallies: list[Tally], name: str) -> np.ndarray:
+    parts = [np.frombuffer(getattr(t, name), dtype=float) for t in tallies]
+    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def plot_campaign(result: CampaignResult, path: Path) -> None:
     series = _series(result)
     plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
-    panels = [
-        ("intercept time (s)", lambda o: o.time_s if o.intercepted else None),
-        ("time / oracle", lambda o: o.time_over_oracle if o.intercepted else None),
-        ("miss distance (m)", lambda o: o.miss_distance_m),
-    ]
-    for ax, (title, value) in zip(axes, panels, strict=True):
-        data = [(label, np.array([v for o in outcomes if (v := value(o)) is not None],
-                                 dtype=float)) for label, outcomes in series]
+    for ax, (title, name) in zip(axes, PANELS, strict=True):
+        data = [(label, _values(tallies, name)) for label, tallies in series]
         finite = [d[np.isfinite(d)] for _, d in data]
         everything = np.concatenate(finite) if finite else np.array([])
         if everything.size == 0:
