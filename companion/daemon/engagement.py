@@ -14,8 +14,15 @@ estimate, the synchronous-arrival speed and the stop time the link adds
 changes the core's configuration; every decision is the supervisor's, every number the
 step's.
 
-The safety invariant is the supervisor's: whenever the companion stops commanding for
-any reason but the pilot taking over, it first commands the autopilot's hold.
+The safety invariant is :class:`~companion.daemon.safe_stop.SafeStop`'s: whenever the
+companion stops commanding for any reason but the pilot taking over, it first commands
+the autopilot's hold (or the fence / lost action the supervisor chose); the loop's end
+goes through it, and so does an exception (``run_companion``). The oracle's intercept
+time is a report figure only: a target path that is not finite over the mission's
+horizon gives ``oracle_time_s = None`` and an event, never an exception. The geofence
+is watched on the measured position too (:class:`FenceWatch`): a late step can skip
+past the fence between two setpoints, so a vehicle measured outside after having been
+inside takes the fence action at once.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ from companion.daemon.fleet_arrival import FleetArrival
 from companion.daemon.jsonl_log import JsonlLog
 from companion.daemon.link_delay import LinkDelay
 from companion.daemon.report import RunConfig, RunReport
+from companion.daemon.safe_stop import SafeStop, request_mode
 from companion.daemon.supervisor import Action, Inputs, Mode, Phase, Send, Supervisor
 from companion.link.interface import LinkTimeout, TargetSource, VehicleLink
 from companion.mavlink.events import TargetMeasurement, VehicleTelemetry
@@ -45,7 +53,7 @@ from guidance.frames import enu_to_ned, ned_to_enu
 from guidance.oracle import oracle_time_piecewise
 from obstacles.avoidance import GuardAction
 
-__all__ = ["EngagementLoop", "EventSink", "StepInput", "VehicleSample"]
+__all__ = ["EngagementLoop", "EventSink", "FenceWatch", "StepInput", "VehicleSample"]
 
 MODE_TIMEOUT_S = 3.0  # how long one mode request waits for the autopilot's answer
 # guard actions worth a STATUSTEXT the first time they happen
@@ -84,7 +92,7 @@ class StepInput:
 
 
 class EventSink:
-    """Phase changes and failsafes: a flushed log record and a STATUSTEXT."""
+    """Phase changes and failsafes: a log record and a STATUSTEXT. Never raises."""
 
     def __init__(self, log: JsonlLog | None, vehicle: VehicleLink,
                  loop: asyncio.AbstractEventLoop) -> None:
@@ -92,10 +100,32 @@ class EventSink:
 
     def __call__(self, text: str, severity: int = 6) -> None:
         if self.log:
-            self.log.write({"event": text, "t_wall_s": self.loop.time()}, self.loop.time(),
-                           flush=True)
+            self.log.write({"event": text, "t_wall_s": self.loop.time()}, self.loop.time())
         with contextlib.suppress(Exception):
             self.vehicle.statustext(f"parnav: {text}"[:50], severity)
+
+
+@dataclass
+class FenceWatch:
+    """The fence on the measured position: ``outside(p)`` is True the first time the
+    vehicle is measured outside ``bounds`` ((min, max) ENU corners) after having been
+    measured inside (a vehicle that starts outside is the step's to bring in)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    was_inside: bool = False
+
+    @classmethod
+    def of(cls, bounds: np.ndarray) -> FenceWatch:
+        b = np.asarray(bounds, dtype=float)
+        return cls(b[0], b[1])
+
+    def outside(self, p_enu_m: np.ndarray) -> bool:
+        inside = bool(np.all(p_enu_m >= self.lo) and np.all(p_enu_m <= self.hi))
+        if inside:
+            self.was_inside = True
+            return False
+        return self.was_inside
 
 
 class EngagementLoop:
@@ -104,16 +134,18 @@ class EngagementLoop:
     def __init__(self, cfg: RunConfig, vehicle: VehicleLink, target: TargetSource,
                  nav: Navigator, report: RunReport, log: JsonlLog | None,
                  events: EventSink, stop: asyncio.Event, period_s: float,
-                 fleet: FleetArrival | None, score: EngagementScore) -> None:
+                 fleet: FleetArrival | None, score: EngagementScore,
+                 stopper: SafeStop) -> None:
         self.mission: Mission = cfg.mission
         self.vehicle, self.target, self.nav = vehicle, target, nav
         self.report, self.log, self.events, self.stop = report, log, events, stop
         self.period_s, self.fleet, self.score = period_s, fleet, score
         link = self.mission.link
-        self.sup = Supervisor(target_timeout_s=link.target_timeout_s,
-                              max_time_s=self.mission.max_time_s,
-                              target_lost_action=link.target_lost_action,
-                              target_lost_grace_s=link.target_lost_grace_s)
+        self.sup = Supervisor.for_link(link.target_timeout_s, link.target_lost_grace_s,
+                                       link.target_lost_action, self.mission.max_time_s)
+        self.stopper = stopper
+        fence = self.mission.geofence
+        self.fence = None if fence is None else FenceWatch.of(fence.bounds_m)
         self.link_delay = LinkDelay(period_s)
         self.loop = asyncio.get_running_loop()
         self.mode_task: asyncio.Task[None] | None = None
@@ -127,7 +159,18 @@ class EngagementLoop:
         self.prev: StepInput | None = None  # the last scored step
 
     async def run(self) -> None:
-        """Tick until the supervisor finishes; the report holds the engagement."""
+        """Tick until the supervisor finishes; the report holds the engagement. On an
+        exception a pending mode request is dropped (the caller's SafeStop holds)."""
+        try:
+            await self._ticks()
+        finally:
+            task = self.mode_task
+            if task is not None and not task.done():
+                task.cancel()
+            if self.engaged_wall_s is not None:
+                self.report.engaged_s = self.loop.time() - self.engaged_wall_s
+
+    async def _ticks(self) -> None:
         while True:
             self._ingest_target()
             sample = await self._next_sample()
@@ -142,13 +185,11 @@ class EngagementLoop:
                 self.nav.resync()  # the limiter restarts from measured velocity on (re)engage
             elif action.send == Send.GUIDANCE and sample is not None and meas is not None:
                 self._guide(now, sample, meas)
+            if action.finished:
+                await self._finish(action.request_mode)
+                break
             if action.request_mode and (self.mode_task is None or self.mode_task.done()):
                 self.mode_task = asyncio.create_task(self._request_mode(action.request_mode))
-            if action.finished:
-                await self._finish()
-                break
-        if self.engaged_wall_s is not None:
-            self.report.engaged_s = self.loop.time() - self.engaged_wall_s
 
     def _ingest_target(self) -> None:
         """Feed a new target measurement to the tracker. Called right after a setpoint
@@ -179,7 +220,18 @@ class EngagementLoop:
             return None
         if self.sample is None or self.sample.telemetry is not telemetry:
             self.sample = VehicleSample.of(telemetry)  # one frame conversion per sample
+            self._watch_fence(self.sample)
         return self.sample
+
+    def _watch_fence(self, sample: VehicleSample) -> None:
+        """A vehicle measured outside the fence after having been inside: the fence
+        action at the next decision (the core's check only sees one period's flight)."""
+        if self.fence is None or self.fence_hit is not None or self.sup.engaged_at_s is None:
+            return
+        if self.fence.outside(sample.p_enu_m):
+            assert self.mission.geofence is not None
+            self.fence_hit = self.mission.geofence.action
+            self.events(f"geofence: vehicle measured outside the fence, {self.fence_hit}", 4)
 
     def _supervise(self, now: float, sample: VehicleSample | None,
                    meas: TargetMeasurement | None) -> Action:
@@ -201,8 +253,13 @@ class EngagementLoop:
         if (self.sup.phase == Phase.ENGAGE and self.engaged_wall_s is None
                 and self.sup.engaged_at_s is not None and sample is not None):
             self.engaged_wall_s = self.sup.engaged_at_s
-            self.report.oracle_time_s = _oracle_time(self.mission, sample.p_enu_m,
-                                                     self.nav.params.limits.v_max_m_s)
+            self.stopper.owns = True
+            try:
+                self.report.oracle_time_s = _oracle_time(self.mission, sample.p_enu_m,
+                                                         self.nav.params.limits.v_max_m_s)
+            except Exception as exc:  # a report figure: never worth the flight
+                self.report.oracle_time_s = None
+                self.events(f"oracle time unknown: {type(exc).__name__}: {exc}", 4)
         return action
 
     def _send_zero(self, now: float) -> None:
@@ -301,25 +358,23 @@ class EngagementLoop:
 
     async def _request_mode(self, mode: str) -> None:
         """Ask for a mode; a refusal is normal (PX4 without a stream) and retried."""
-        vehicle = self.vehicle
+        if mode == Mode.OFFBOARD:
+            self.stopper.owns = True
         try:
-            if mode == Mode.OFFBOARD:
-                await vehicle.start_offboard(MODE_TIMEOUT_S)
-            elif mode == Mode.HOLD:
-                await vehicle.hold(MODE_TIMEOUT_S)
-            elif mode == Mode.LAND:
-                await vehicle.land(MODE_TIMEOUT_S)
-            elif mode == Mode.RTL:
-                await vehicle.rtl(MODE_TIMEOUT_S)
+            await request_mode(self.vehicle, mode, MODE_TIMEOUT_S)
         except Exception as exc:
             self.events(f"mode {mode} not accepted: {exc}", 4)
 
-    async def _finish(self) -> None:
-        """The supervisor finished: the outcome, after the last mode request's answer."""
+    async def _finish(self, mode: str | None) -> None:
+        """The supervisor finished: its last command (through :class:`SafeStop`, after
+        any pending mode request is dropped), then the outcome."""
         self.report.outcome = self.sup.outcome or Outcome.FINISHED
-        if self.mode_task is not None:
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(self.mode_task, 5.0)
+        task, self.mode_task = self.mode_task, None
+        if task is not None and not task.done():
+            task.cancel()
+            await asyncio.wait({task}, timeout=1.0)  # its cancellation is not ours
+        if mode is not None:
+            await self.stopper.command(mode)
 
 
 def _oracle_time(mission: Mission, p0_enu: np.ndarray, v_max: float) -> float | None:

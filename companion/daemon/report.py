@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from companion.daemon.bounded import Decimated
+from companion.daemon.jsonl_log import DEFAULT_MAX_BYTES, DEFAULT_MIN_FREE_BYTES
 from companion.mavlink.signing import DEFAULT_STATE_PATH
 from companion.mission.model import Mission
 from companion.navigation.outcomes import Outcome
@@ -37,6 +38,10 @@ class RunConfig:
     vehicle_index: int = 0
     # where the outgoing MAVLink signing timestamp persists (link.signing_key set)
     signing_state_path: Path | None = DEFAULT_STATE_PATH
+    takeoff_timeout_s: float = 60.0  # --takeoff: the climb to the altitude, at most
+    # the flight log's bounds (companion/daemon/jsonl_log.py)
+    log_max_bytes: int = DEFAULT_MAX_BYTES
+    log_min_free_bytes: int = DEFAULT_MIN_FREE_BYTES
 
 
 @dataclass
@@ -71,8 +76,8 @@ class RunReport:
     collisions: int = 0  # contacts of the measured track with occupied cells
     min_clearance_m: float | None = None
     guard_actions: dict[str, int] = field(default_factory=dict)
-    # outcome "error": the exception that ended the run after connect, as
-    # "<type>: <message>" (the summary's "error"); None otherwise
+    # why the run ended badly, as "<type>: <message>" (the summary's "error"): the
+    # exception of outcome "error", the failure of "takeoff_failed"; None otherwise
     error: str | None = None
 
     def record_score(self, score: EngagementScore) -> None:
@@ -124,4 +129,7 @@ class RunReport:
                 "received": int(self.counters.get("received", 0)),
                 "rejected": rejected,
             },
+            # the flight log's degradation (companion/daemon/jsonl_log.py)
+            "log": {"errors": int(self.counters.get("log_errors", 0)),
+                    "dropped": int(self.counters.get("log_dropped", 0))},
         }

@@ -14,13 +14,18 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
+from collections.abc import Coroutine
 from pathlib import Path
+from typing import Any
 
 from companion.daemon.engagement import EngagementLoop, EventSink
 from companion.daemon.fleet_arrival import FleetArrival
 from companion.daemon.jsonl_log import JsonlLog
 from companion.daemon.link_delay import MAX_LOSS_ASSUMED, SETPOINT_GAP_RISK
 from companion.daemon.report import RunConfig, RunReport
+from companion.daemon.safe_stop import SafeStop
+from companion.daemon.supervisor import Mode
 from companion.link.factory import create_target_source, create_vehicle_link
 from companion.link.interface import TargetSource, VehicleLink
 from companion.link.pymavlink_backend import PymavlinkVehicleLink
@@ -32,6 +37,7 @@ from companion.navigation.step import nav_params
 from companion.navigation.world import guard_for, occupancy_for, stop_time_s
 
 __all__ = [
+    "ARM_TIMEOUT_S",
     "FAILSAFE_OUTCOMES",
     "GUARD_BUDGET_PERIODS",
     "MAX_LOSS_ASSUMED",
@@ -43,6 +49,7 @@ __all__ = [
 ]
 
 GUARD_BUDGET_PERIODS = 0.5  # the guard's candidate search may take half a loop period
+ARM_TIMEOUT_S = 15.0  # the arm command's answer and the armed heartbeat
 
 
 def _open_links(cfg: RunConfig, tlog: Path | None, fleet: FleetArrival | None,
@@ -79,7 +86,15 @@ def fleet_arrival(cfg: RunConfig) -> FleetArrival | None:
 
 
 async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> RunReport:
-    """Fly the engagement; return the report. ``stop`` set = SIGINT / SIGTERM."""
+    """Fly the engagement; return the report. ``stop`` set = SIGINT / SIGTERM.
+
+    A connect failure raises (nothing was commanded). After connect nothing raises:
+    whatever ends the run (the supervisor, a failed take-off, an exception in the loop,
+    the oracle, a log write or a link method) ends through
+    :class:`~companion.daemon.safe_stop.SafeStop`, which commands the hold first unless
+    the pilot took over; an exception gives outcome ``error`` and ``RunReport.error``
+    (a cancelled task is ``stopped_by_signal`` and re-raised after the hold). The
+    summary is the log's last line."""
     loop = asyncio.get_running_loop()
     stop = stop or asyncio.Event()
     mission = cfg.mission
@@ -101,16 +116,30 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     if cfg.log_dir is not None:
         cfg.log_dir.mkdir(parents=True, exist_ok=True)
         report.log_path = cfg.log_dir / "flight.jsonl"
-        log = JsonlLog(report.log_path)
+        log = JsonlLog(report.log_path, max_bytes=cfg.log_max_bytes,
+                       min_free_bytes=cfg.log_min_free_bytes)
         tlog = cfg.log_dir / "flight.tlog"
     fleet = fleet_arrival(cfg)
     vehicle, target = _open_links(cfg, tlog, fleet)
     events = EventSink(log, vehicle, loop)
+    if log is not None:
+        log.on_degraded = lambda text: events(text, 4)
+    stopper = SafeStop(vehicle, events)
     try:
         await target.open()
-        await _connect(cfg, vehicle, report, log, events, loop)
-        await EngagementLoop(cfg, vehicle, target, nav, report, log, events, stop, period,
-                             fleet, score).run()
+        await _connect(cfg, vehicle, report, log, loop)
+        events(f"vehicle connected ({vehicle.status.autopilot})")
+        try:
+            if await _take_off(cfg, vehicle, report, events, stopper, stop):
+                await EngagementLoop(cfg, vehicle, target, nav, report, log, events, stop,
+                                     period, fleet, score, stopper).run()
+        except Exception as exc:
+            _failed(report, events, exc)
+        except BaseException:  # cancelled (Ctrl-C under asyncio.run): hold, then re-raise
+            report.outcome = Outcome.STOPPED_BY_SIGNAL
+            raise
+        finally:
+            await stopper.ensure(report.outcome)
     finally:
         report.counters = _merge_counters(vehicle.counters(), target.counters())
         with contextlib.suppress(Exception):
@@ -118,15 +147,23 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
         with contextlib.suppress(Exception):
             await target.close()
         if log:
-            log.write({"summary": report.summary()}, loop.time(), flush=True)
+            report.counters.update(log.counters())
+            log.write_summary({"summary": report.summary()}, loop.time())
             log.close()
     return report
 
 
+def _failed(report: RunReport, events: EventSink, exc: Exception) -> None:
+    """An exception after connect: outcome ``error``, the reason reported."""
+    report.outcome = Outcome.ERROR
+    report.error = f"{type(exc).__name__}: {exc}"
+    report.failsafes.append(Outcome.ERROR)
+    events(f"error: {report.error}", 2)
+
+
 async def _connect(cfg: RunConfig, vehicle: VehicleLink, report: RunReport,
-                   log: JsonlLog | None, events: EventSink,
-                   loop: asyncio.AbstractEventLoop) -> None:
-    """Connect the vehicle and, if asked, arm and take off."""
+                   log: JsonlLog | None, loop: asyncio.AbstractEventLoop) -> None:
+    """Connect the vehicle; a failure is logged (not a STATUSTEXT) and raised."""
     try:
         await vehicle.connect(cfg.connect_timeout_s)
     except Exception as exc:
@@ -135,13 +172,69 @@ async def _connect(cfg: RunConfig, vehicle: VehicleLink, report: RunReport,
         report.outcome = Outcome.CONNECT_FAILED
         if log:
             log.write({"event": f"connect failed: {exc}", "t_wall_s": loop.time()},
-                      loop.time(), flush=True)
+                      loop.time())
         raise
-    events(f"vehicle connected ({vehicle.status.autopilot})")
-    if cfg.takeoff_alt_m is not None and vehicle.status.landed:
-        events(f"arming and taking off to {cfg.takeoff_alt_m:.1f} m")
-        await vehicle.arm(15.0)
-        await vehicle.takeoff(cfg.takeoff_alt_m, 60.0)
+
+
+async def _take_off(cfg: RunConfig, vehicle: VehicleLink, report: RunReport,
+                    events: EventSink, stopper: SafeStop, stop: asyncio.Event) -> bool:
+    """Arm and take off if asked and landed; whether the engagement may start.
+
+    The altitude is checked before anything is sent. A failure (refusal, timeout,
+    exception, a stop request) after arming disarms a vehicle still on the ground
+    that the companion armed, else commands the hold; outcome ``takeoff_failed``
+    (``stopped_by_signal`` for a stop), ``RunReport.error`` says why."""
+    alt = cfg.takeoff_alt_m
+    if alt is None or not vehicle.status.landed:
+        return True
+    if not (math.isfinite(alt) and alt > 0.0):
+        report.outcome = Outcome.TAKEOFF_FAILED
+        report.error = f"ValueError: take-off altitude must be a positive number, got {alt}"
+        events(f"takeoff_failed: bad altitude {alt}", 3)
+        stopper.settled("nothing armed")
+        return False
+    armed_before = vehicle.status.armed
+    events(f"arming and taking off to {alt:.1f} m")
+    try:
+        stopper.owns = True
+        await _unless_stopped(vehicle.arm(ARM_TIMEOUT_S), stop)
+        await _unless_stopped(vehicle.takeoff(alt, cfg.takeoff_timeout_s), stop)
+        return True
+    except Exception as exc:
+        stopped = isinstance(exc, _Stopped)
+        report.outcome = Outcome.STOPPED_BY_SIGNAL if stopped else Outcome.TAKEOFF_FAILED
+        report.error = f"take-off failed: {type(exc).__name__}: {exc}"
+        report.failsafes.append(report.outcome)
+        events(f"{report.outcome}: {exc}", 3)
+    status = vehicle.status
+    if not status.armed:
+        stopper.settled("not armed")
+    elif status.landed and not armed_before:
+        await stopper.disarm()
+    else:
+        await stopper.command(Mode.HOLD)
+    return False
+
+
+class _Stopped(Exception):
+    def __str__(self) -> str:
+        return "stop requested (signal)"
+
+
+async def _unless_stopped(coro: Coroutine[Any, Any, None], stop: asyncio.Event) -> None:
+    """``await coro``, unless ``stop`` is set first (then it is cancelled)."""
+    work = asyncio.ensure_future(coro)
+    waiter = asyncio.ensure_future(stop.wait())
+    try:
+        await asyncio.wait({work, waiter}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        waiter.cancel()
+        if not work.done():
+            work.cancel()
+            await asyncio.wait({work}, timeout=1.0)
+    if work.cancelled():
+        raise _Stopped()
+    work.result()
 
 
 def _merge_counters(a: dict, b: dict) -> dict:

@@ -10,8 +10,9 @@ import asyncio
 import numpy as np
 from helpers.paths import MISSIONS
 
-from companion.daemon.engagement import EngagementLoop, EventSink, VehicleSample
+from companion.daemon.engagement import EngagementLoop, EventSink, FenceWatch, VehicleSample
 from companion.daemon.report import RunConfig, RunReport
+from companion.daemon.safe_stop import SafeStop
 from companion.link.interface import VehicleStatus
 from companion.mavlink.events import TargetMeasurement, VehicleTelemetry
 from companion.mission.loader import load_mission
@@ -101,11 +102,11 @@ def _fly(mission_file: str, stop_after_steps: int, rtt_s: float | None = None):
 
     async def main() -> None:
         stop = asyncio.Event()
+        events = EventSink(None, vehicle, asyncio.get_running_loop())
         loop = EngagementLoop(RunConfig(mission, "udpin://:0", "udpin://:0"), vehicle, target,
-                              nav, report, None, EventSink(None, vehicle,
-                                                           asyncio.get_running_loop()),
-                              stop, PERIOD_S, None,
-                              EngagementScore(mission.capture_radius_m, occ, spec.radius_m))
+                              nav, report, None, events, stop, PERIOD_S, None,
+                              EngagementScore(mission.capture_radius_m, occ, spec.radius_m),
+                              SafeStop(vehicle, events))
         step_input = loop._step_input
 
         def recorded(*args):
@@ -155,3 +156,13 @@ def test_a_sample_is_converted_once():
     sample = VehicleSample.of(tel)
     np.testing.assert_array_equal(sample.p_enu_m, [2.0, 1.0, 3.0])
     np.testing.assert_array_equal(sample.position_at(1.5), [2.0, 1.25, 3.5])
+
+
+def test_the_fence_watch_fires_once_measured_outside_after_inside():
+    """A late step can carry the vehicle past the fence between two setpoints (the
+    core only checks one period's flight): the measured position triggers it."""
+    watch = FenceWatch.of(np.array([[-10.0, -10.0, 0.0], [60.0, 60.0, 80.0]]))
+    assert not watch.outside(np.array([-20.0, 0.0, 30.0]))  # starts outside: not yet
+    assert not watch.outside(np.array([0.0, 0.0, 30.0]))
+    assert not watch.outside(np.array([60.0, 60.0, 80.0]))  # on the boundary: inside
+    assert watch.outside(np.array([75.0, 10.0, 30.0]))  # skipped past the fence

@@ -3,7 +3,7 @@
 import itertools
 import math
 
-from companion.daemon.supervisor import Inputs, Supervisor
+from companion.daemon.supervisor import KEEPALIVE_S, OVERRIDE_CONFIRM_S, Inputs, Supervisor
 
 TICK = 0.02
 
@@ -67,20 +67,96 @@ def test_target_timeout_holds_and_resumes():
     assert math.isclose(sup.engaged_at_s, 1.5)  # the engagement clock keeps running
 
 
-def test_pilot_override_stops_commanding():
+def test_pilot_override_is_confirmed_then_stops_commanding():
+    """A foreign mode must last OVERRIDE_CONFIRM_S over two ticks or more: meanwhile no
+    guidance, only a zero velocity every KEEPALIVE_S; then hands off."""
     sup = engaged_supervisor()
-    acts = drive(sup, 1.7, t0=1.6, mode="posctl")
-    _t, a = acts[0]
-    assert a.finished and a.send is None and a.request_mode is None
+    acts = drive(sup, 1.6 + OVERRIDE_CONFIRM_S + 0.1, t0=1.6, mode="posctl")
+    assert "confirming" in acts[0][1].event and not acts[0][1].finished
+    done = [t for t, a in acts if a.finished]
+    assert done and done[0] >= 1.6 + OVERRIDE_CONFIRM_S - 1e-9
+    before = [a for t, a in acts if t < done[0]]
+    assert all(a.send != "guidance" and a.request_mode is None for a in before)
+    zeros = [t for t, a in acts if a.send == "zero"]
+    assert zeros and all(b - a >= KEEPALIVE_S - 1e-9 for a, b in itertools.pairwise(zeros))
     assert sup.outcome == "pilot_override:posctl"
-    assert all(x.send is None and x.request_mode is None for _, x in acts[1:])
+    last = next(a for t, a in acts if a.finished)
+    assert last.send is None and last.request_mode is None
+    after = drive(sup, 3.5, t0=3.0, mode="posctl")
+    assert all(x.send is None and x.request_mode is None for _, x in after)
+
+
+def test_one_heartbeat_claiming_hold_is_not_an_override():
+    """The mode flips back before the confirmation time: the engagement resumes."""
+    sup = engaged_supervisor()
+    acts = drive(sup, 2.5, t0=1.6, mode="hold")  # 0.9 s: one heartbeat period at most
+    assert not any(a.finished for _, a in acts)
+    assert all(a.send != "guidance" for _, a in acts)
+    acts = drive(sup, 2.6, t0=2.5, mode="offboard")
+    assert "resuming" in acts[0][1].event and sup.outcome is None
+    assert all(a.send == "guidance" for _, a in acts[1:]) and sup.phase == "engage"
+
+
+def test_a_confirmed_hold_ends_with_a_hold_command():
+    sup = engaged_supervisor()
+    acts = drive(sup, 3.0, t0=1.6, mode="hold")
+    done = [a for _, a in acts if a.finished]
+    assert done and done[0].request_mode == "hold" and done[0].send == "zero"
+    assert sup.outcome == "pilot_override:hold"
+
+
+def test_a_single_tick_of_a_foreign_mode_never_confirms():
+    sup = engaged_supervisor()
+    sup.override_confirm_s = 0.0
+    a = sup.tick(Inputs(now_s=1.6, connected=True, mode="rtl", vehicle_age_s=0.01,
+                        target_age_s=0.05))
+    assert not a.finished
+    a = sup.tick(Inputs(now_s=1.62, connected=True, mode="rtl", vehicle_age_s=0.01,
+                        target_age_s=0.05))
+    assert a.finished and sup.outcome == "pilot_override:rtl"
+
+
+def test_a_stop_while_confirming_waits_for_the_answer():
+    sup = engaged_supervisor()
+    drive(sup, 1.8, t0=1.6, mode="rtl")
+    acts = drive(sup, 2.0, t0=1.8, mode="rtl", stop_requested=True)
+    assert not any(a.finished for _, a in acts)  # no hold over a pilot's RTL yet
+    acts = drive(sup, 2.1, t0=2.0, mode="offboard", stop_requested=True)  # spoof: it was
+    done = [a for _, a in acts if a.finished]
+    assert done and done[0].request_mode == "hold" and sup.outcome == "stopped_by_signal"
 
 
 def test_pilot_override_during_target_lost_hold_is_respected():
     sup = engaged_supervisor()
     drive(sup, 2.5, t0=1.6, mode="offboard", target_age_s=3.0)
-    acts = drive(sup, 2.6, t0=2.5, mode="land", target_age_s=3.0)
-    assert sup.outcome == "pilot_override:land" and acts[0][1].request_mode is None
+    acts = drive(sup, 2.5 + OVERRIDE_CONFIRM_S + 0.1, t0=2.5, mode="land", target_age_s=3.0)
+    assert sup.outcome == "pilot_override:land"
+    assert all(a.request_mode is None for _, a in acts)
+
+
+def test_no_target_data_warns_then_takes_the_lost_action():
+    sup = Supervisor.for_link(1.0, 4.0, "hold", 60.0)
+    assert sup.no_target_timeout_s == 5.0
+    acts = drive(sup, 6.0, target_age_s=math.inf)
+    events = [(t, a.event) for t, a in acts if a.event]
+    assert events[0][1].startswith("waiting for target data") and events[0][0] >= 1.0 - 1e-9
+    done = [(t, a) for t, a in acts if a.finished]
+    assert done and done[0][0] >= 5.0 - 1e-9 and done[0][0] < 5.0 + 2 * TICK
+    t_done, a = done[0]
+    assert a.send == "zero" and a.request_mode == "hold" and "no target data" in a.event
+    assert sup.outcome == "no_target"
+    assert all(a.request_mode is None for t, a in acts if t < t_done)  # never offboard
+    rtl = Supervisor.for_link(1.0, 2.0, "rtl", 60.0)
+    acts = drive(rtl, 4.0, target_age_s=math.inf)
+    assert next(a for _, a in acts if a.finished).request_mode == "rtl"
+
+
+def test_target_data_arriving_in_time_cancels_the_no_target_timeout():
+    sup = Supervisor.for_link(1.0, 4.0, "hold", 60.0)
+    drive(sup, 3.0, target_age_s=math.inf)
+    acts = drive(sup, 8.0, t0=3.0, target_age_s=0.05)
+    assert not any(a.finished for _, a in acts) and sup.outcome is None
+    assert any(a.request_mode == "offboard" for _, a in acts)
 
 
 def test_heartbeat_lost_stops_without_commands():
