@@ -8,18 +8,31 @@ one JSON object goes to stdout and the human-readable text to stderr.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import TextIO
 
-from companion.cli.args import interval, non_negative, non_negative_int, probability
+from companion.cli.args import (
+    interval,
+    link_delay_ms,
+    link_url,
+    output_file,
+    probability,
+    seed,
+)
 from companion.cli.campaign import add_campaign_parser
 from companion.cli.campaign import cmd_campaign as campaign
-from companion.cli.common import EXIT_BAD_INPUT, EXIT_OK, EXIT_RUNTIME, BadInput, Parser
-from companion.cli.run import add_run_parsers
+from companion.cli.common import (
+    EXIT_BAD_INPUT,
+    EXIT_OK,
+    EXIT_RUNTIME,
+    BadInput,
+    Parser,
+    json_text,
+)
+from companion.cli.run import add_run_parsers, check_signing_state_flag
 from companion.cli.run import cmd_demo as demo
 from companion.cli.run import cmd_run as run
 from companion.mission.loader import MissionError, load_mission
@@ -66,17 +79,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("mission", type=Path)
     s.add_argument("--law", choices=LAWS, help="override every vehicle's guidance.law")
     s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    s.add_argument("--plot", type=Path, metavar="PNG", help="write a 3-D figure of the paths")
+    s.add_argument("--plot", type=output_file, metavar="PNG",
+                   help="write a 3-D figure of the paths")
     s.add_argument("--plot-cells", action="store_true",
                    help="with --plot: also draw the occupied cells of the map")
-    s.add_argument("--log", type=Path, metavar="FILE", help="write a CSV row per step and vehicle")
+    s.add_argument("--log", type=output_file, metavar="FILE",
+                   help="write a CSV row per step and vehicle")
 
     c = sub.add_parser("compare", help="run the mission once per law")
     c.add_argument("mission", type=Path)
     c.add_argument("--laws", type=_law_list, default=list(LAWS),
                    help="comma-separated laws (default: all four)")
     c.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    c.add_argument("--plot", type=Path, metavar="PNG", help="write a 3-D figure of all laws")
+    c.add_argument("--plot", type=output_file, metavar="PNG",
+                   help="write a 3-D figure of all laws")
 
     t = sub.add_parser("sitl", help="run the SITL harness: a simulated MAVLink vehicle "
                        "and target on loopback UDP")
@@ -92,15 +108,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="offboard: the target waits until the vehicle enters OFFBOARD/GUIDED")
     t.add_argument("--loss", type=probability, default=0.0, metavar="P",
                    help="drop probability per packet")
-    t.add_argument("--latency-ms", type=non_negative, default=0.0, metavar="MS")
-    t.add_argument("--jitter-ms", type=non_negative, default=0.0, metavar="MS")
+    t.add_argument("--latency-ms", type=link_delay_ms, default=0.0, metavar="MS",
+                   help="added delay per packet, at most 10000")
+    t.add_argument("--jitter-ms", type=link_delay_ms, default=0.0, metavar="MS",
+                   help="+- uniform around --latency-ms, at most 10000")
     t.add_argument("--duplicate", type=probability, default=0.0, metavar="P")
     t.add_argument("--corrupt", type=probability, default=0.0, metavar="P",
                    help="probability per packet of flipped bytes")
     t.add_argument("--target-dropout", type=interval, action="append", default=[],
                    metavar="START:END", help="no target data in [START, END] s of the "
                    "engagement (repeatable)")
-    t.add_argument("--seed", type=non_negative_int, default=0, metavar="N",
+    t.add_argument("--seed", type=seed, default=0, metavar="N",
                    help="seed of the link faults")
     t.add_argument("--signing-state", type=Path, metavar="FILE",
                    default=Path("~/.local/state/parnav/sitl_signing_ts"),
@@ -113,6 +131,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _url(text: str) -> str:
+    """A harness URL: the link URL forms (:func:`companion.cli.args.link_url`), on loopback
+    only (:func:`sitl_harness.udp.parse_url`)."""
+    link_url(text)
     try:
         parse_url(text)
     except EndpointError as exc:
@@ -171,7 +192,7 @@ def _write_plot(results: dict[str, SimulationResult], path: Path, title: str,
 
 def cmd_validate(args: argparse.Namespace) -> int:
     _load(args.mission)
-    print(json.dumps({"ok": True}) if args.json else "ok")
+    print(json_text({"ok": True}) if args.json else "ok")
     return EXIT_OK
 
 
@@ -189,7 +210,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         _write_plot({result.law: result}, args.plot, f"{mission.name}: {result.law}",
                     cells=args.plot_cells)
     if args.json:
-        print(json.dumps(result.summary()))
+        print(json_text(result.summary()))
     return EXIT_OK
 
 
@@ -202,13 +223,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.plot:
         _write_plot(results, args.plot, f"{mission.name}: {', '.join(results)}")
     if args.json:
-        print(json.dumps({"mission": mission.name,
+        print(json_text({"mission": mission.name,
                           "laws": {k: r.summary() for k, r in results.items()}}))
     return EXIT_OK
 
 
 def cmd_sitl(args: argparse.Namespace) -> int:
     mission = _load(args.mission)
+    check_signing_state_flag(mission, args.signing_state, "--signing-state")
     trajectory = target_trajectory(mission)
     try:
         p_G0 = trajectory.p_at(0)

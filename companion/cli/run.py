@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import json
 import signal
 import socket
 import sys
@@ -25,7 +24,22 @@ from typing import Any, TextIO, TypeVar
 
 import numpy as np
 
+from companion.cli.args import (
+    MAX_CONNECT_TIMEOUT_S,
+    MAX_RATE_HZ,
+    MAX_TAKEOFF_ALT_M,
+    MIN_RATE_HZ,
+    MIN_TAKEOFF_ALT_M,
+    connect_timeout,
+    link_url,
+    output_dir,
+    setpoint_rate,
+    takeoff_altitude,
+)
+from companion.cli.common import BadInput, json_text
 from companion.daemon.run import RunConfig, RunReport, run_companion
+from companion.link.factory import LinkUrlError, parse_link_url
+from companion.mavlink.signing import DEFAULT_STATE_PATH, SigningStateError, check_signing_state
 from companion.mission.model import Mission
 from companion.navigation.scenario import initial_state, target_trajectory
 from companion.sim.offline import SimulationResult, VehicleRun
@@ -42,30 +56,40 @@ _T = TypeVar("_T")
 def add_run_parsers(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("run", help="the companion daemon: fly the mission over MAVLink")
     r.add_argument("mission", type=Path)
-    r.add_argument("--vehicle", metavar="URL", help="autopilot URL (default: mission link)")
-    r.add_argument("--target", metavar="URL", help="target source URL (default: mission link)")
-    r.add_argument("--rate", type=float, metavar="HZ", help="setpoint rate (default: mission)")
-    r.add_argument("--log", type=Path, metavar="DIR", help="write flight.jsonl and flight.tlog")
+    r.add_argument("--vehicle", type=link_url, metavar="URL",
+                   help="autopilot URL, udpin://HOST:PORT or udpout://HOST:PORT "
+                        "(default: mission link)")
+    r.add_argument("--target", type=link_url, metavar="URL",
+                   help="target source URL (default: mission link)")
+    r.add_argument("--rate", type=setpoint_rate, metavar="HZ",
+                   help=f"setpoint rate, above {MIN_RATE_HZ:g} and at most {MAX_RATE_HZ:g} "
+                        "(default: mission)")
+    r.add_argument("--log", type=output_dir, metavar="DIR",
+                   help="write flight.jsonl and flight.tlog (the directory is created)")
     r.add_argument("--json", action="store_true", help="print the run summary as JSON")
     r.add_argument("--backend", choices=("pymavlink", "mavsdk"), help="vehicle link backend")
-    r.add_argument("--takeoff", type=float, metavar="ALT",
-                   help="arm and take off to ALT metres first if the vehicle is landed")
+    r.add_argument("--takeoff", type=takeoff_altitude, metavar="ALT",
+                   help="arm and take off to ALT metres first if the vehicle is landed "
+                        f"({MIN_TAKEOFF_ALT_M:g} to {MAX_TAKEOFF_ALT_M:g})")
     r.add_argument("--vehicle-name", metavar="NAME",
                    help="which mission vehicle this companion flies (default: the first); "
                         "a fleet runs one companion per vehicle")
     r.add_argument("--signing-state", type=Path, metavar="FILE",
                    help="where the outgoing signing timestamp persists (link.signing_key "
                         "set; default ~/.local/state/parnav/signing_ts)")
-    r.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
-                   help="how long to wait for the vehicle's heartbeat (default 30 s)")
+    r.add_argument("--connect-timeout", type=connect_timeout, default=30.0, metavar="S",
+                   help="how long to wait for the vehicle's heartbeat (default 30 s, "
+                        f"at most {MAX_CONNECT_TIMEOUT_S:g})")
+    r.add_argument("--strict", action="store_true", help="refuse a mission with warnings")
 
     d = sub.add_parser("demo", help="SITL harness + companion in one process, no setup")
     d.add_argument("mission", type=Path, nargs="?", default=DEMO_MISSION)
     d.add_argument("--json", action="store_true")
     d.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     d.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
-    d.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
+    d.add_argument("--out", type=output_dir, default=None, metavar="DIR",
                    help="where the plot and logs go (default: out/)")
+    d.add_argument("--strict", action="store_true", help="refuse a mission with warnings")
 
 
 def _free_udp_port() -> int:
@@ -108,30 +132,54 @@ async def _run_with_signals(coro_factory: Callable[[asyncio.Event], Awaitable[_T
                 loop.remove_signal_handler(sig)
 
 
-def cmd_run(args: argparse.Namespace, mission: Mission) -> int:
+def check_signing_state_flag(mission: Mission, path: Path | None, flag: str) -> None:
+    """A signed mission's signing-state file (``path``, or the default) must be usable before
+    any socket opens (:func:`companion.mavlink.signing.check_signing_state`): else exit 2."""
+    if mission.link.signing_key is None:
+        return
+    try:
+        check_signing_state(DEFAULT_STATE_PATH if path is None else path)
+    except SigningStateError as exc:
+        raise BadInput([f"{flag}: {exc}"]) from None
+
+
+def _run_config(args: argparse.Namespace, mission: Mission) -> RunConfig:
+    """The daemon's configuration from the flags and the mission, every value checked (the
+    flags at parse time, the mission's link values here): :class:`BadInput` otherwise."""
     link = mission.link
     names = [v.name for v in mission.vehicles]
     if args.vehicle_name is not None and args.vehicle_name not in names:
-        print(f"parnav run: --vehicle-name {args.vehicle_name!r}: the mission's vehicles are "
-              f"{', '.join(names)}", file=sys.stderr)
-        return 2
+        raise BadInput([f"parnav run: --vehicle-name {args.vehicle_name!r}: the mission's "
+                        f"vehicles are {', '.join(names)}"])
+    where = mission.source or mission.name
+    for flag, key, url in (("--vehicle", "link.vehicle", args.vehicle or link.vehicle_url),
+                           ("--target", "link.target", args.target or link.target_url)):
+        try:
+            parse_link_url(url)
+        except LinkUrlError as exc:  # only the mission's value can be wrong here
+            raise BadInput([f"{where}: {key}: {exc} (or pass {flag})"]) from None
+    rate = args.rate or link.setpoint_rate_hz
+    if not MIN_RATE_HZ < rate <= MAX_RATE_HZ:
+        raise BadInput([f"{where}: link.setpoint_rate_hz: {rate!r} is out of range: must be "
+                        f"in ({MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}] Hz (or pass --rate)"])
+    check_signing_state_flag(mission, args.signing_state, "--signing-state")
     cfg = RunConfig(
-        mission=mission,
-        vehicle_url=args.vehicle or link.vehicle_url,
-        target_url=args.target or link.target_url,
-        backend=args.backend or link.backend,
-        rate_hz=args.rate or link.setpoint_rate_hz,
-        log_dir=args.log,
-        takeoff_alt_m=args.takeoff,
+        mission=mission, vehicle_url=args.vehicle or link.vehicle_url,
+        target_url=args.target or link.target_url, backend=args.backend or link.backend,
+        rate_hz=rate, log_dir=args.log, takeoff_alt_m=args.takeoff,
         connect_timeout_s=args.connect_timeout,
-        vehicle_index=0 if args.vehicle_name is None else names.index(args.vehicle_name),
-    )
+        vehicle_index=0 if args.vehicle_name is None else names.index(args.vehicle_name))
     if args.signing_state is not None:
         cfg.signing_state_path = args.signing_state
+    return cfg
+
+
+def cmd_run(args: argparse.Namespace, mission: Mission) -> int:
+    cfg = _run_config(args, mission)
     report = asyncio.run(_run_with_signals(lambda stop: run_companion(cfg, stop)))
     _print_report(report, sys.stderr if args.json else sys.stdout)
     if args.json:
-        print(json.dumps(report.summary()))
+        print(json_text(report.summary()))
     return 1 if report.outcome in ("vehicle_link_lost", "offboard_refused") else 0
 
 
@@ -264,8 +312,13 @@ def fleet_summary(reports: list[RunReport]) -> dict[str, Any]:
 
 
 def cmd_demo(args: argparse.Namespace, mission: Mission) -> int:
+    if args.out is None:
+        try:
+            args.out = output_dir("out")
+        except argparse.ArgumentTypeError as exc:
+            raise BadInput([f"--out: {exc}"]) from None
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    check_signing_state_flag(mission, None, "signing state")
     if len(mission.vehicles) > 1:
         return _demo_fleet(args, mission, out)
     report, _ = asyncio.run(_run_with_signals(lambda stop: demo_engagement(
@@ -277,7 +330,7 @@ def cmd_demo(args: argparse.Namespace, mission: Mission) -> int:
     _plot_report(report, mission, png)
     print(f"plot: {png}  log: {report.log_path}", file=human)
     if args.json:
-        print(json.dumps(report.summary()))
+        print(json_text(report.summary()))
     return 0 if report.intercepted else 1
 
 
@@ -293,7 +346,7 @@ def _demo_fleet(args: argparse.Namespace, mission: Mission, out: Path) -> int:
     print(f"arrival ({mission.arrival}): spread {summary['arrival_spread_s']} s; "
           f"logs: {out / 'demo_log'}", file=human)
     if args.json:
-        print(json.dumps(summary))
+        print(json_text(summary))
     return 0 if all(r.intercepted for r in reports) else 1
 
 
