@@ -141,16 +141,27 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
         finally:
             await stopper.ensure(report.outcome)
     finally:
-        report.counters = _merge_counters(vehicle.counters(), target.counters())
-        with contextlib.suppress(Exception):
-            await vehicle.close()
-        with contextlib.suppress(Exception):
-            await target.close()
-        if log:
-            report.counters.update(log.counters())
-            log.write_summary({"summary": report.summary()}, loop.time())
-            log.close()
+        await _close(report, vehicle, target, log, loop)
     return report
+
+
+async def _close(report: RunReport, vehicle: VehicleLink, target: TargetSource,
+                 log: JsonlLog | None, loop: asyncio.AbstractEventLoop) -> None:
+    """Counters, links closed, the summary as the log's last line; never raises."""
+    with contextlib.suppress(Exception):
+        report.counters = _merge_counters(vehicle.counters(), target.counters())
+    with contextlib.suppress(Exception):
+        await vehicle.close()
+    with contextlib.suppress(Exception):
+        await target.close()
+    if log:
+        report.counters.update(log.counters())
+        try:
+            summary = report.summary()
+        except Exception as exc:  # the report itself failed: say so, still close
+            summary = {"outcome": report.outcome, "error": f"summary: {exc}"}
+        log.write_summary({"summary": summary}, loop.time())
+        log.close()
 
 
 def _failed(report: RunReport, events: EventSink, exc: Exception) -> None:

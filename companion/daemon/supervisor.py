@@ -278,6 +278,11 @@ class Supervisor:
             return Action()  # in hold: the autopilot holds, nothing to stream
 
         if self.phase == Phase.PRIME:
+            if not target_fresh and self.engaged_at_s is not None:
+                # lost again while re-priming: the target-lost failsafe (hold, grace,
+                # target_lost_action), not zero setpoints for ever
+                ev = self._enter(Phase.TARGET_LOST, now, f"{Failsafe.TARGET_LOST}: holding")
+                return Action(send=Send.ZERO, event=ev)
             if not target_fresh:
                 return Action(send=Send.ZERO)
             if in_phase >= self.prime_s:

@@ -206,3 +206,17 @@ def test_target_lost_action_hold_keeps_holding_and_data_in_grace_resumes():
     acts = drive(rtl, 3.0, t0=2.0, mode="hold", target_age_s=2.0)
     acts = drive(rtl, 3.2, t0=3.0, mode="hold", target_age_s=0.05)  # back within the grace
     assert acts[0][1].event.startswith("target_regained") and rtl.outcome is None
+
+
+def test_target_lost_again_while_re_priming_is_the_target_lost_failsafe():
+    """Before, a target lost again during the re-prime streamed zero setpoints for
+    ever: now it is the target-lost phase, whose grace ends in target_lost_action."""
+    sup = engaged_supervisor()
+    sup.target_lost_action, sup.target_lost_grace_s = "land", 2.0
+    drive(sup, 2.0, t0=1.6, mode="offboard", target_age_s=1.5)  # lost
+    acts = drive(sup, 2.1, t0=2.0, mode="hold", target_age_s=0.05)  # back: re-prime
+    assert acts[0][1].event.startswith("target_regained") and sup.phase == "prime"
+    acts = drive(sup, 2.2, t0=2.1, mode="hold", target_age_s=1.5)  # lost again
+    assert acts[0][1].event.startswith("target_lost") and sup.phase == "target_lost"
+    acts = drive(sup, 5.0, t0=2.2, mode="hold", target_age_s=3.0)
+    assert sup.outcome == "target_lost_land"
