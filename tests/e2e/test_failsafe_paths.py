@@ -30,6 +30,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 from virtual_clock import run_virtual
 
+from companion.daemon.jsonl_log import SUMMARY_RESERVE_BYTES
 from companion.daemon.report import RunConfig, RunReport
 from companion.daemon.run import run_companion
 from companion.mission.expressions import compile_expression
@@ -49,13 +50,13 @@ def short(extra: str = "") -> Mission:
 
 async def fly(mission: Mission, *, start: str = "air", no_target: bool = False,
               during: Callable[[Any, int, asyncio.Task[RunReport]], Any] | None = None,
-              box: dict[str, Any] | None = None,
+              box: dict[str, Any] | None = None, stop: asyncio.Event | None = None,
               **cfg: Any) -> tuple[RunReport, Any, list[str]]:
     """Harness + companion (``run_companion`` with ``cfg``) on loopback; the report,
     the harness and the autopilot's modes in order. ``no_target``: the companion
     listens for the target on a port nobody sends to. ``during(harness, vport, task)``
     runs beside the flight (the companion listens for the vehicle on ``vport``);
-    ``box["h"]`` is the harness."""
+    ``box["h"]`` is the harness; ``stop`` is the companion's signal event."""
     vport, tport = free_udp_port(), free_udp_port()
     traj = target_trajectory(mission)
     init = initial_state(mission.vehicles[0], traj.p_at(0))
@@ -88,7 +89,7 @@ async def fly(mission: Mission, *, start: str = "air", no_target: bool = False,
                            rate_hz=mission.link.setpoint_rate_hz, signing_state_path=None,
                            **cfg)
         watcher = asyncio.create_task(watch())
-        task = asyncio.create_task(run_companion(config))
+        task = asyncio.create_task(run_companion(config, stop))
         side = None if during is None else asyncio.create_task(during(box["h"], vport, task))
         try:
             report = await task
@@ -252,3 +253,40 @@ def test_a_cancelled_daemon_commands_the_hold_first():
 
     assert run_virtual(go(), 120) is True
     assert box["h"].autopilot.mode == HOLD, box["h"].autopilot.mode
+
+
+@pytest.mark.timeout(600)
+def test_a_signal_during_the_take_off_disarms_or_holds():
+    """SIGINT while the companion takes off: the take-off is abandoned at once, and
+    the vehicle it armed is disarmed if still on the ground, else left in hold."""
+    async def signal_once_armed(h: Any, _vport: int, _task: Any) -> None:
+        async with asyncio.timeout(30.0):
+            while not h.autopilot.armed:
+                await asyncio.sleep(0.01)
+        stop.set()
+
+    stop = asyncio.Event()
+
+    async def go() -> tuple[RunReport, Any, list[str]]:
+        return await fly(short(), start="ground", takeoff_alt_m=30.0,
+                         during=signal_once_armed, stop=stop)
+
+    report, h, _ = run_virtual(go(), 120)
+    assert report.outcome == "stopped_by_signal", report.summary()
+    assert "take-off failed" in (report.error or "")
+    ap = h.autopilot
+    assert (not ap.armed and ap.landed_state == "on_ground") or ap.mode == HOLD, \
+        (ap.armed, ap.landed_state, ap.mode)
+
+
+@pytest.mark.timeout(600)
+def test_a_log_at_its_size_bound_keeps_flying_and_ends_with_the_summary(tmp_path):
+    bound = SUMMARY_RESERVE_BYTES + 20_000  # room for about 40 step records
+    report, _, modes = run_virtual(fly(short(), log_dir=tmp_path, log_max_bytes=bound), 120)
+    assert report.outcome == "intercepted", report.summary()
+    assert report.counters["log_dropped"] > 100 and report.counters["log_errors"] == 0
+    records = log_records(tmp_path)
+    assert (tmp_path / "flight.jsonl").stat().st_size <= bound
+    assert records[-1]["summary"]["outcome"] == "intercepted"
+    assert records[-1]["summary"]["log"]["dropped"] == report.counters["log_dropped"]
+    assert modes[-1] == HOLD, modes
