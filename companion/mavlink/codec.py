@@ -14,7 +14,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from companion.mavlink.events import LinkCounters
 from companion.mavlink.signing import Signer
 
-__all__ = ["MavlinkCodec"]
+__all__ = ["MAX_DATAGRAM_BYTES", "MavlinkCodec"]
+
+# A MAVLink 2 packet is at most 280 bytes (293 signed); autopilots, routers and the
+# harness send one (at most a few) per datagram. A longer datagram is malformed and is
+# refused whole without parsing: pure-Python parsing costs ~4 us a byte, so a 60 kB
+# datagram would cost a quarter of a second of the flight loop (bounded work per datagram).
+MAX_DATAGRAM_BYTES = 8192
 
 
 class MavlinkCodec:
@@ -25,6 +31,7 @@ class MavlinkCodec:
     truncated packet) are dropped with it, so they cannot corrupt the next datagram.
     Packing does what ``MAVLink.send`` does without its ``file``: pack, bump ``seq``.
     With a ``signer``, packing signs and :meth:`authenticate` checks each parsed packet.
+    A datagram longer than :data:`MAX_DATAGRAM_BYTES` is refused whole, unparsed.
     """
 
     def __init__(self, system_id: int, component_id: int, signer: Signer | None = None,
@@ -60,6 +67,8 @@ class MavlinkCodec:
     def decode(self, data: bytes) -> tuple[list[mavlink2.MAVLink_message], str | None]:
         """Messages of one datagram, and why part of it was malformed (None if clean)."""
         bad: str | None = None
+        if len(data) > MAX_DATAGRAM_BYTES:
+            return [], f"datagram of {len(data)} bytes (at most {MAX_DATAGRAM_BYTES})"
         try:
             found = self._rx.parse_buffer(bytes(data)) or []
         except Exception as exc:  # hostile input never raises (docs/spec/style-anchors.md §1)

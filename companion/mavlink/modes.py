@@ -13,6 +13,8 @@ docstring).
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 from pymavlink import mavutil
@@ -20,10 +22,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.mavlink.protocol import SessionError
 
-__all__ = ["MODE_CONFIRM_MIN_S", "ModeClaim", "ModeConfirmation", "decode_mode",
-           "mode_command_params", "normalized_request"]
+__all__ = ["HEARTBEAT_REQUEST_GAP_S", "MODE_CONFIRM_MIN_S", "ModeClaim", "ModeConfirmation",
+           "decode_mode", "mode_command_params", "normalized_request"]
 
 MODE_CONFIRM_MIN_S = 0.5  # a confirming heartbeat comes at least this long after the claim
+HEARTBEAT_REQUEST_GAP_S = 0.25  # at most 4 heartbeat requests a second, whatever is spoofed
 NORMALIZED_MODES = frozenset({"offboard", "hold", "takeoff", "land", "rtl"})
 
 # normalized name -> pymavlink table name, per dialect (docs/spec/mavlink-notes.md "Modes")
@@ -94,11 +97,13 @@ def normalized_request(autopilot: str, mode: str) -> str:
 
 @dataclass(frozen=True)
 class ModeClaim:
-    """A heartbeat's mode that waits for its confirmation."""
+    """A heartbeat's mode that waits for its confirmation; ``answered``: the autopilot
+    answered a heartbeat request we sent after the claim."""
 
     mode: str
     raw: str
     since_s: float
+    answered: bool = False
 
 
 class ModeConfirmation:
@@ -106,17 +111,22 @@ class ModeConfirmation:
 
     * The first heartbeat's mode, and a heartbeat that repeats the current mode, are
       taken as they are.
-    * A mode the companion asked for (DO_SET_MODE, NAV_TAKEOFF, NAV_LAND, NAV_RTL) and
-      the autopilot acknowledged (COMMAND_ACK ACCEPTED, :meth:`acknowledged`) is taken
-      at the first heartbeat that shows it, so that ``start_offboard`` and ``hold`` keep
-      their speed (once, then it needs an acknowledgement again).
-    * Any other mode (the pilot's, or an impostor's) is only a :class:`ModeClaim` until
-      the vehicle's next heartbeat (same system and component: the session gates them)
-      shows the same mode at least :data:`MODE_CONFIRM_MIN_S` later; a heartbeat with
-      another mode in between cancels the claim. A single spoofed heartbeat, or two in
-      one burst, therefore never changes the mode; the genuine 1 Hz heartbeat almost
-      always lands between two spoofed ones (signing is the real defence on a hostile
-      network). A pilot's mode change shows after about one heartbeat period.
+    * A mode the companion asked for (DO_SET_MODE, NAV_TAKEOFF, NAV_LAND) and the
+      autopilot acknowledged (COMMAND_ACK ACCEPTED, :meth:`acknowledged`) is taken at
+      the first heartbeat that shows it (or at the ACK, when that heartbeat came
+      first), so that ``start_offboard`` and ``hold`` keep their speed.
+    * Any other mode (the pilot's, or an impostor's) is only a :class:`ModeClaim`
+      until a later heartbeat of the vehicle (same system and component: the session
+      gates them) shows the same mode, either after the autopilot answered the
+      MAV_CMD_REQUEST_MESSAGE (HEARTBEAT) the session sends on a new claim
+      (:meth:`wants_heartbeat`, at most one per :data:`HEARTBEAT_REQUEST_GAP_S`), or at
+      least :data:`MODE_CONFIRM_MIN_S` after the claim (an autopilot that does not
+      answer: its next periodic heartbeat). A heartbeat with another mode in between
+      cancels the claim. A single spoofed heartbeat, or a burst of them, therefore
+      never changes the mode: the genuine heartbeat that answers the request says
+      otherwise. A pilot's change is taken within a round trip. (An impostor that also
+      forges the answer and out-runs the autopilot is beyond this: signing is the
+      defence on a hostile network.)
     """
 
     def __init__(self, min_gap_s: float = MODE_CONFIRM_MIN_S) -> None:
@@ -125,6 +135,7 @@ class ModeConfirmation:
         self.acked: str | None = None  # requested and acknowledged, not yet seen
         self.claim: ModeClaim | None = None
         self.unconfirmed = 0  # heartbeats whose mode was not (yet) taken
+        self._heartbeat_request_s = -math.inf
 
     def request(self, mode: str) -> None:
         """The companion asked for ``mode`` (normalized)."""
@@ -139,6 +150,20 @@ class ModeConfirmation:
             return claim
         return None
 
+    def wants_heartbeat(self, now_s: float) -> bool:
+        """Whether to request a heartbeat now (a claim waits, none asked for lately)."""
+        if (self.claim is None or self.claim.since_s > now_s
+                or now_s - self._heartbeat_request_s < HEARTBEAT_REQUEST_GAP_S):
+            return False
+        self._heartbeat_request_s = now_s
+        return True
+
+    def heartbeat_answered(self) -> None:
+        """The autopilot acknowledged our heartbeat request (whatever its result)."""
+        claim = self.claim
+        if claim is not None and self._heartbeat_request_s >= claim.since_s:
+            self.claim = dataclasses.replace(claim, answered=True)
+
     def decide(self, current: str | None, mode: str, raw: str, now_s: float) -> bool:
         """Whether a vehicle heartbeat claiming ``mode`` changes ``current`` now."""
         if current is None or mode == current:
@@ -148,7 +173,8 @@ class ModeConfirmation:
             self.claim, self.acked = None, None
             return True
         claim = self.claim
-        if claim is not None and claim.mode == mode and now_s - claim.since_s >= self.min_gap_s:
+        if claim is not None and claim.mode == mode and (
+                claim.answered or now_s - claim.since_s >= self.min_gap_s):
             self.claim = None
             return True
         if claim is None or claim.mode != mode:

@@ -20,8 +20,10 @@ It follows ``docs/spec/mavlink-notes.md``:
   MAV_CMD_DO_SET_MODE. Mode changes are confirmed
   (:class:`~companion.mavlink.modes.ModeConfirmation`): a mode the companion requested
   and the autopilot acknowledged is taken at the first heartbeat showing it; any other
-  mode only when the vehicle's next heartbeat (same system and component, at least
-  0.5 s later) shows it too, so one spoofed heartbeat never changes ``status.mode``.
+  mode only when a later heartbeat of the vehicle (same system and component) shows it
+  too, after the autopilot answered the MAV_CMD_REQUEST_MESSAGE (HEARTBEAT) the session
+  sends at once, or at least 0.5 s later; so one spoofed heartbeat never changes
+  ``status.mode``.
 * Own telemetry gets the target's scrutiny: only the vehicle's system and component
   (1); LOCAL_POSITION_NED in ``time_boot_ms`` order where 0 is no free pass and a stamp
   may not lead the arrival clock by more than 2 s
@@ -324,6 +326,9 @@ class MavlinkSession(CommandVerbs, DatagramSession):
                                            m.base_mode, m.custom_mode, m.type))
         if self._modes.decide(self.mode, mode, raw, now_s):  # else: waits to be confirmed
             self._take_mode(mode, raw)
+        elif self._modes.wants_heartbeat(now_s):  # the autopilot's answer confirms or not
+            self.send_command(mavlink2.MAV_CMD_REQUEST_MESSAGE,
+                              (float(mavlink2.MAVLINK_MSG_ID_HEARTBEAT),), now_s=now_s)
         if armed != self.armed or not seen_before:
             self._events.put(ArmedChanged(armed))
         self.armed = armed
@@ -372,6 +377,8 @@ class MavlinkSession(CommandVerbs, DatagramSession):
         acked = self._requests.on_command_ack(m.command, m.result, now_s)
         if acked is not None:
             self._events.put(acked)
+            if acked.command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
+                self._modes.heartbeat_answered()
             if acked.command in _MODE_COMMANDS and acked.result == mavlink2.MAV_RESULT_ACCEPTED:
                 claim = self._modes.acknowledged()  # the vehicle may have shown it already
                 if claim is not None:

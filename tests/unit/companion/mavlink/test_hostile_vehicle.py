@@ -169,9 +169,47 @@ def test_only_accepted_packets_are_handed_back_for_the_log() -> None:
     assert s.receive_datagram(hb, VEHICLE, 0.0) == [hb]
     flood = b"\xfd" + bytes(60_000)  # garbage
     assert s.receive_datagram(flood, IMPOSTOR, 0.1) == []
+    assert s.receive_datagram(hb * 1000, IMPOSTOR, 0.1) == []  # 60 kB, refused unparsed
+    assert s.counters()["rejected"]["malformed"] == 2
     unsigned = Peer().position((0.0, 0.0, -30.0), 1000)
-    assert s.receive_datagram(unsigned * 200, IMPOSTOR, 0.2) == []
-    assert s.counters()["rejected"]["unsigned"] == 200
+    assert s.receive_datagram(unsigned * 100, IMPOSTOR, 0.2) == []
+    assert s.counters()["rejected"]["unsigned"] == 100
     pos = genuine.position((0.0, 0.0, -30.0), 1000)
     assert s.receive_datagram(pos + pos, VEHICLE, 0.3) == [pos]  # the repeat is gated
     np.testing.assert_allclose(s.telemetry.p_ned_m if s.telemetry else [], [0, 0, -30])
+
+
+def requests_sent(s: MavlinkSession, now_s: float) -> list[float]:
+    """p1 of the MAV_CMD_REQUEST_MESSAGE commands the session sends now."""
+    rx = mavlink2.MAVLink(None)
+    out = []
+    for data, _ in s.datagrams_to_send(now_s):
+        for m in rx.parse_buffer(data) or []:
+            if m.get_type() == "COMMAND_LONG" and m.command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
+                out.append(m.param1)
+    return out
+
+
+def test_a_pilots_mode_is_confirmed_by_the_answer_to_a_heartbeat_request() -> None:
+    s, peer = flying()
+    requests_sent(s, 2.0)
+    s.receive_datagram(peer.heartbeat(PX4_POSCTL), VEHICLE, 2.0)
+    assert requests_sent(s, 2.0) == [float(mavlink2.MAVLINK_MSG_ID_HEARTBEAT)]
+    assert s.mode == "offboard"
+    s.receive_datagram(peer.ack(mavlink2.MAV_CMD_REQUEST_MESSAGE), VEHICLE, 2.01)
+    s.receive_datagram(peer.heartbeat(PX4_POSCTL), VEHICLE, 2.02)  # the requested one
+    assert s.mode == "POSCTL"
+
+
+def test_the_autopilots_answer_cancels_a_burst_of_spoofed_heartbeats() -> None:
+    s, peer = flying()
+    requests_sent(s, 2.0)
+    for k in range(5):  # a burst, all before the autopilot answers
+        s.receive_datagram(Peer().heartbeat(PX4_HOLD), IMPOSTOR, 2.0 + 0.001 * k)
+    assert requests_sent(s, 2.01) == [0.0]  # one request for the burst
+    assert s.mode == "offboard"
+    s.receive_datagram(peer.ack(mavlink2.MAV_CMD_REQUEST_MESSAGE), VEHICLE, 2.02)
+    s.receive_datagram(peer.heartbeat(PX4_OFFBOARD), VEHICLE, 2.03)  # the truth
+    s.receive_datagram(Peer().heartbeat(PX4_HOLD), IMPOSTOR, 2.04)
+    s.receive_datagram(Peer().heartbeat(PX4_HOLD), IMPOSTOR, 2.05)
+    assert s.mode == "offboard"
