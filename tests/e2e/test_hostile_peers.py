@@ -28,6 +28,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from virtual_clock import run_virtual
 
 from companion.daemon.run import RunConfig, RunReport, run_companion
+from companion.link.pymavlink_backend import PymavlinkVehicleLink
 from companion.mission.loader import parse_mission_text
 from companion.mission.model import Mission
 from companion.navigation.scenario import initial_state, target_trajectory
@@ -234,3 +235,42 @@ def test_unauthenticated_60_kb_datagrams_do_not_grow_the_tlog(tmp_path):
     assert tlog < 1_500_000, tlog  # the flight's own signed traffic only
     s = report.summary()["link"]
     assert s["rejected"]["malformed"] + s["rejected"]["unsigned"] >= 50
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full (ENOSPC)")
+def test_a_full_log_disk_is_counted_and_the_link_flies_on(tmp_path):
+    """The tlog on /dev/full (every write fails with ENOSPC, no root needed): counted in
+    ``tlog_errors``, logging stops, the link connects and streams as usual."""
+
+    async def main() -> tuple[dict[str, object], int, str | None]:
+        link = PymavlinkVehicleLink("udpin://127.0.0.1:0", tlog_path="/dev/full")
+        await link.open()
+        port = link.local_address[1]
+        m = mission()
+        traj = target_trajectory(m)
+        stop = asyncio.Event()
+        box: dict[str, SitlHarness] = {}
+        sitl = asyncio.create_task(run_sitl(
+            m, traj, initial_state(m.vehicles[0], traj.p_at(0)),
+            options=SitlOptions(vehicle_url=f"udpout://127.0.0.1:{port}",
+                                target_url=f"udpout://127.0.0.1:{free_port()}"),
+            ready=lambda h: box.setdefault("h", h), stop=stop))
+        try:
+            await link.connect(15.0)
+            for _ in range(250):  # 5 s of 50 Hz setpoints: far more than a write buffer
+                link.send_velocity_ned([0.0, 0.0, 0.0])
+                await asyncio.sleep(0.02)
+            telemetry = await link.wait_telemetry(2.0)
+            assert telemetry is not None and link.status.connected
+            received = int(box["h"].autopilot.counters["setpoints_received"])
+            tlog = link._shell.tlog  # the writer itself: why it stopped
+            return link.counters(), received, None if tlog is None else tlog.stopped
+        finally:
+            await link.close()
+            stop.set()
+            await asyncio.wait_for(sitl, 10.0)
+
+    counters, received, stopped = run_virtual(main(), 120)
+    assert counters["tlog_errors"] == 1 and int(counters["tlog_dropped"]) > 0, counters
+    assert stopped is not None and "write error" in stopped
+    assert received >= 200  # the flight went on
