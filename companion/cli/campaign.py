@@ -46,7 +46,7 @@ def _bounded(flag: str, most: int) -> Callable[[str], int]:
     def check(text: str) -> int:
         n = positive_int(text)
         if n > most:
-            raise argparse.ArgumentTypeError(f"{text!r}: at most {most} ({flag})")
+            raise argparse.ArgumentTypeError(f"{text!r} is more than {most}")
         return n
 
     check.__name__ = flag.lstrip("-")  # argparse names the type in some messages

@@ -259,11 +259,19 @@ def test_a_billion_runs_run_in_bounded_memory(tmp_path, campaigns):
 def test_past_the_bounds_is_refused_at_once(tmp_path, args, named):
     mission = tmp_path / "m.yaml"
     mission.write_text(NOISY)
-    proc = subprocess.run([str(PARNAV), "campaign", str(mission), *args], capture_output=True,
-                          text=True, timeout=120, preexec_fn=_limit_memory)
+    proc = subprocess.Popen([str(PARNAV), "campaign", str(mission), *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, preexec_fn=_limit_memory)
+    try:
+        out, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:  # it is flying instead: stop it and its workers
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30)
+        raise AssertionError(f"{args} was not refused: it ran for 120 s") from None
+    proc = subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
     assert proc.returncode == 2, proc.stderr
-    assert named in proc.stderr and "Traceback" not in proc.stderr
-    assert proc.stdout == ""
+    assert named in proc.stderr.strip().splitlines()[-1], proc.stderr  # the reason names it
+    assert "Traceback" not in proc.stderr and proc.stdout == ""
 
 
 def test_workers_are_capped_to_the_machine(tmp_path, campaigns):

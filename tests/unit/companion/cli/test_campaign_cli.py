@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from helpers.paths import SCHEMAS
 
-from companion.campaign.backends import run_local, run_ray
+from companion.campaign.backends import default_workers, run_local, run_ray
 from companion.campaign.plan import (
     CampaignInputError,
     expand_key_path,
@@ -25,6 +25,7 @@ from companion.campaign.plan import (
     plan_campaign,
     set_key_path,
 )
+from companion.campaign.stop import StopFlag
 from companion.cli.main import main
 from companion.mission.loader import parse_mission_text, parse_raw_text
 from companion.sim.offline import simulate
@@ -225,6 +226,21 @@ def test_bad_mission_and_flags_exit_2(tmp_path):
     assert "target.measurement.seed" in proc.stderr
 
 
+def test_workers_above_the_cpus_are_capped_with_a_warning(tmp_path, capsys):
+    path = write(tmp_path, mission_text())
+    args = ["campaign", str(path), "--runs", "2", "--json", "--no-progress", "--workers"]
+    assert main([*args, "40"]) == 0
+    out, err = capsys.readouterr()
+    assert f"--workers 40 capped to {default_workers()}" in err and "--force" in err
+    assert json.loads(out)["runs"] == 2
+    assert main([*args, "40", "--force"]) == 0  # as given (a pool no larger than its tasks)
+    assert "capped" not in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:  # past WORKERS_LIMIT, forced or not
+        main([*args, "300", "--force"])
+    assert refused.value.code == 2
+    assert "argument --workers: '300' is more than 256" in capsys.readouterr().err
+
+
 def test_histogram_png_written(tmp_path):
     path = write(tmp_path, mission_text())
     png = tmp_path / "hist.png"
@@ -333,6 +349,22 @@ def test_console_script_joins_a_running_cluster_with_address(local_ray, tmp_path
     joined = json.loads(proc.stdout)
     assert joined["backend"] == "ray"
     assert joined["per_run"] == json.loads(run(*args, "--workers", "1").stdout)["per_run"]
+
+
+@pytest.mark.timeout(600)  # Ray starts worker processes: slow on a loaded machine
+def test_a_stopped_ray_campaign_returns_its_finished_runs(local_ray):
+    """The stop flag (SIGINT / SIGTERM in the CLI) ends a Ray campaign after the chunks
+    already back; the pending ones are cancelled; the result says it is partial."""
+    p = plan(40)
+    flag = StopFlag()
+    res = run_ray(p, chunk=2, progress=lambda _: flag.set(), stop=flag)
+    assert res.partial and res.backend == "ray"
+    done = res.runs_done[0]
+    assert 2 <= done < 40 and done % 2 == 0
+    s = res.summary(per_run=True)
+    assert s["partial"] is True and s["runs_done"] == done and len(s["per_run"]) == done
+    local = run_local(p, workers=1)
+    assert all(run == local.runs[0][i] for i, run in enumerate(res.runs[0]) if run is not None)
 
 
 @pytest.mark.timeout(600)  # Ray starts worker processes: slow on a loaded machine
