@@ -41,18 +41,22 @@ class StampOrder:
       more than ``(now_s - last arrival) * 1000 + max_lead_ms`` ahead of the last
       accepted one is refused ("timestamp jumped ahead").
     * Restart (documented case: the source rebooted and starts again from a small
-      stamp, or its clock jumped): after ``RESTART_AFTER`` refused stamps in a row that
-      rise among themselves consistently (with arrival times: each step no larger than
-      the time that passed plus ``max_lead_ms``) and lie more than ``RESTART_BACK_MS``
-      from the reference, the new clock is the reference. A flushed burst of stale
-      datagrams is not a restart (it lies just behind), and one accepted stamp of the
-      running clock in between starts the count again, so an impostor must out-send
-      the genuine stream five times in a row (the position gate of
-      :mod:`companion.mavlink.plausibility` still checks what it then sends).
+      stamp, or its clock jumped): ``RESTART_AFTER`` refused stamps in a row that rise
+      among themselves consistently (with arrival times: each step no larger than the
+      time that passed plus ``max_lead_ms``) become the new reference when they lie
+      more than ``RESTART_BACK_MS`` behind it (a reboot), or, ahead of it, once they
+      span ``RESTART_SPAN_S`` of arrival time (a clock that jumped forward). A flushed
+      burst of stale datagrams is not a restart (it lies just behind), and one accepted
+      stamp of the running clock in between starts the count again: while the genuine
+      stream flows an impostor cannot move the reference forward at all, and must
+      out-send it five times in a row to move it back (the position gate of
+      :mod:`companion.mavlink.plausibility` still checks what it then sends). Only the
+      first and the last refused stamp are kept (bounded memory).
     """
 
     RESTART_AFTER = 5
     RESTART_BACK_MS = 10_000
+    RESTART_SPAN_S = 1.0
 
     def __init__(self, wrap_ms: int | None = None, *, max_lead_ms: int | None = None,
                  zero_unstamped: bool = True) -> None:
@@ -61,7 +65,10 @@ class StampOrder:
         self.max_lead_ms = max_lead_ms
         self.last_ms: int | None = None
         self._last_arrival_s: float | None = None
-        self._refused: list[tuple[int, float | None]] = []
+        # the refused run: its first and last (stamp, arrival) and its length
+        self._run_first: tuple[int, float | None] = (0, None)
+        self._run_last: tuple[int, float | None] = (0, None)
+        self._run = 0
 
     def _ahead(self, a: int, b: int) -> int:
         """``a - b``, modulo the counter's range where it wraps (in (-wrap/2, wrap/2])."""
@@ -79,7 +86,7 @@ class StampOrder:
         return max(0.0, now_s - since_s) * 1000.0 + self.max_lead_ms
 
     def _take(self, stamp_ms: int, now_s: float | None) -> None:
-        self.last_ms, self._last_arrival_s, self._refused = stamp_ms, now_s, []
+        self.last_ms, self._last_arrival_s, self._run = stamp_ms, now_s, 0
 
     def check(self, stamp_ms: int, now_s: float | None = None) -> str | None:
         """None to accept, else why not ("timestamp went backwards" / "duplicate" /
@@ -103,14 +110,22 @@ class StampOrder:
 
     def _restarted(self, stamp_ms: int, now_s: float | None) -> bool:
         """Count a refused stamp towards a restart; True when the new clock wins."""
-        if self._refused:
-            prev_ms, prev_s = self._refused[-1]
+        if self._run:
+            prev_ms, prev_s = self._run_last
             step = self._ahead(stamp_ms, prev_ms)
             bound = self._lead_bound(prev_s, now_s)
             if step <= 0 or (bound is not None and step > bound):
-                self._refused = []  # not a new clock running: stale or scattered data
-        self._refused.append((stamp_ms, now_s))
+                self._run = 0  # not a new clock running: stale or scattered data
+        if not self._run:
+            self._run_first = (stamp_ms, now_s)
+        self._run_last = (stamp_ms, now_s)
+        self._run += 1
+        if self._run < self.RESTART_AFTER:
+            return False
         assert self.last_ms is not None
-        first_ms = self._refused[0][0]
-        return (len(self._refused) >= self.RESTART_AFTER
-                and abs(self._ahead(self.last_ms, first_ms)) > self.RESTART_BACK_MS)
+        first_ms, first_s = self._run_first
+        behind = self._ahead(self.last_ms, first_ms)
+        if behind > self.RESTART_BACK_MS:
+            return True  # a reboot
+        return (behind < 0 and first_s is not None and now_s is not None
+                and now_s - first_s >= self.RESTART_SPAN_S)  # a clock that jumped ahead

@@ -213,3 +213,24 @@ def test_the_autopilots_answer_cancels_a_burst_of_spoofed_heartbeats() -> None:
     s.receive_datagram(Peer().heartbeat(PX4_HOLD), IMPOSTOR, 2.04)
     s.receive_datagram(Peer().heartbeat(PX4_HOLD), IMPOSTOR, 2.05)
     assert s.mode == "offboard"
+
+
+def test_a_clock_that_jumped_ahead_is_adopted_after_a_second_of_consistent_samples() -> None:
+    order = StampOrder(UINT32_MS, max_lead_ms=2000, zero_unstamped=False)
+    assert order.check(10_000, 0.0) is None
+    # 5 s ahead of what the arrival clock allows, then running on consistently
+    results = [order.check(15_020 + 20 * i, 0.02 + 0.02 * i) for i in range(60)]
+    assert results[0] == "timestamp jumped ahead"
+    adopted = results.index(None)
+    assert 49 <= adopted <= 51  # after RESTART_SPAN_S (1 s) of them, not before
+    assert all(r is None for r in results[adopted:]) and order.last_ms == 15_020 + 20 * 59
+
+
+def test_a_burst_ahead_between_genuine_samples_never_moves_the_reference() -> None:
+    order = StampOrder(UINT32_MS, max_lead_ms=2000, zero_unstamped=False)
+    for k in range(200):  # 4 s of a genuine 50 Hz stream, a forged burst after each
+        t = 0.02 * k
+        assert order.check(10_000 + 20 * k, t) is None
+        for j in range(10):
+            assert order.check(900_000 + 200 * k + j, t + 0.001 * j) is not None
+    assert order.last_ms == 10_000 + 20 * 199
