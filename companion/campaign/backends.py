@@ -15,6 +15,13 @@ obstacle-free point is flown by the lockstep engine (:mod:`companion.campaign.lo
 a whole chunk of seeds per numpy call), every other point one run at a time with the
 offline simulator; ``CampaignResult.engine`` counts both.
 
+Bounded: the chunks are generated lazily (:mod:`companion.campaign.chunking`), at most
+``IN_FLIGHT_PER_WORKER`` per worker are submitted ahead of the results, and the outcomes
+are folded into the result's tallies as they arrive (:class:`~companion.campaign.result.Collector`),
+so memory does not grow with the number of runs. A :class:`~companion.campaign.stop.StopFlag`
+stops either backend between chunks (the local pool is polled every ``POLL_S``; its
+workers are terminated, not waited for) with a partial result.
+
 ``local``: one worker runs in this process; more use a process pool (fork on Linux).
 ``ray``: ``ray.init(address=...)`` connects to a running cluster (``"auto"``: the one
 ``ray start`` started on this machine or ``RAY_ADDRESS``), or starts a local

@@ -52,6 +52,8 @@ from guidance.oracle import oracle_time_piecewise
 from sitl_harness.models.measurement import BLOCK, MeasurementModel, noise_block
 from sitl_harness.models.vehicle import VehicleDynamics, VehicleState, advance_batch
 
+__all__ = ["batch_reason", "fly_batch"]
+
 
 def batch_reason(mission: Mission) -> str | None:
     """None when :func:`fly_batch` flies ``mission``, else why not (one phrase)."""

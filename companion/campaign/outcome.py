@@ -19,6 +19,8 @@ from companion.mission.model import Mission
 from companion.sim.offline import simulate
 from obstacles.occupancy import OccupancyMap
 
+__all__ = ["RunOutcomes", "VehicleOutcome", "fly", "outcome_json", "summarize", "with_seed"]
+
 
 @dataclass(frozen=True)
 class VehicleOutcome:

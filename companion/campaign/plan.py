@@ -47,6 +47,11 @@ from companion.mission.loader import (
 )
 from companion.mission.model import Mission
 
+__all__ = ["POINTS_MAX", "RUNS_MAX", "SEED_MAX", "TARGET_MOTION_KEYS", "VEHICLE_KEYS",
+           "CampaignInputError", "CampaignPlan", "KeyPart", "PointSpec", "Sweep",
+           "expand_key_path", "parse_key_path", "parse_sweep", "plan_campaign",
+           "plan_from_file", "set_key_path"]
+
 SEED_MAX = 4_294_967_295  # the mission schema's bound on target.measurement.seed
 # the most runs a campaign flies in all (runs x grid points): the plan, the chunks and
 # the summary take constant memory whatever the count (docs/campaigns.md), but a
