@@ -11,12 +11,16 @@ import json
 import math
 import sys
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
 
+from companion.mission.loader import MissionError, load_mission
+from companion.mission.model import Mission
+
 __all__ = ["EXIT_BAD_INPUT", "EXIT_OK", "EXIT_RUNTIME", "BadInput", "Parser", "finite_or_null",
-           "json_text"]
+           "json_text", "load_checked"]
 
 EXIT_OK, EXIT_RUNTIME, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -69,3 +73,21 @@ def json_text(obj: object, **kw: Any) -> str:
     """
     kw.pop("allow_nan", None)
     return json.dumps(finite_or_null(obj), allow_nan=False, **kw)
+
+
+def load_checked(path: Path, *, strict: bool = False) -> Mission:
+    """The mission at ``path``, or :class:`BadInput` with one line per problem.
+
+    Each of the mission's warnings (:attr:`Mission.warnings`, e.g. a signing key in a file
+    others can read) is printed on stderr as ``warning: ...``; with ``strict`` (``--strict``)
+    a mission with warnings is bad input (exit 2)."""
+    try:
+        mission = load_mission(path)
+    except MissionError as exc:
+        raise BadInput([str(p) for p in exc.problems]) from None
+    for warning in mission.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    if strict and mission.warnings:
+        n = len(mission.warnings)
+        raise BadInput([f"{path}: --strict: refused for the {n} warning{'s' * (n > 1)} above"])
+    return mission

@@ -31,11 +31,12 @@ from companion.cli.common import (
     BadInput,
     Parser,
     json_text,
+    load_checked,
 )
 from companion.cli.run import add_run_parsers, check_signing_state_flag
 from companion.cli.run import cmd_demo as demo
 from companion.cli.run import cmd_run as run
-from companion.mission.loader import MissionError, load_mission
+from companion.mission.budget import FlightBudget, flight_budget
 from companion.mission.model import LAWS, Mission
 from companion.navigation.scenario import MissionInputError, initial_state, target_trajectory
 from companion.navigation.world import occupancy_for
@@ -46,6 +47,8 @@ from obstacles.occupancy import OccupancyMap
 from sitl_harness.faults import FaultConfig
 from sitl_harness.server import SitlOptions, sitl_command
 from sitl_harness.udp import EndpointError, parse_url
+
+__all__ = ["COMMANDS", "build_parser", "main", "version_text"]
 
 
 def _law_list(text: str) -> list[str]:
@@ -73,12 +76,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("validate", help="check a mission file")
     v.add_argument("mission", type=Path)
-    v.add_argument("--json", action="store_true", help="print {\"ok\": true} on success")
+    v.add_argument("--json", action="store_true",
+                   help="print {\"ok\": true, \"budget\": {...}} on success")
+    v.add_argument("--strict", action="store_true", help="refuse a mission with warnings")
 
     s = sub.add_parser("simulate", help="run the offline engagement (no MAVLink)")
     s.add_argument("mission", type=Path)
     s.add_argument("--law", choices=LAWS, help="override every vehicle's guidance.law")
     s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    s.add_argument("--strict", action="store_true", help="refuse a mission with warnings")
     s.add_argument("--plot", type=output_file, metavar="PNG",
                    help="write a 3-D figure of the paths")
     s.add_argument("--plot-cells", action="store_true",
@@ -91,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--laws", type=_law_list, default=list(LAWS),
                    help="comma-separated laws (default: all four)")
     c.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    c.add_argument("--strict", action="store_true", help="refuse a mission with warnings")
     c.add_argument("--plot", type=output_file, metavar="PNG",
                    help="write a 3-D figure of all laws")
 
@@ -98,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "and target on loopback UDP")
     t.add_argument("mission", type=Path)
     t.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    t.add_argument("--strict", action="store_true", help="refuse a mission with warnings")
     t.add_argument("--vehicle-url", type=_url, default="udpout://127.0.0.1:14540",
                    metavar="URL", help="udpout://HOST:PORT (default) or udpin://HOST:PORT")
     t.add_argument("--target-url", type=_url, default="udpout://127.0.0.1:14560",
@@ -141,11 +149,9 @@ def _url(text: str) -> str:
     return text
 
 
-def _load(path: Path) -> Mission:
-    try:
-        return load_mission(path)
-    except MissionError as exc:
-        raise BadInput([str(p) for p in exc.problems]) from None
+def _load(args: argparse.Namespace) -> Mission:
+    """The mission of ``args.mission`` (:func:`load_checked`, ``--strict`` applied)."""
+    return load_checked(args.mission, strict=args.strict)
 
 
 def _run(mission: Mission, law: str | None,
@@ -190,14 +196,39 @@ def _write_plot(results: dict[str, SimulationResult], path: Path, title: str,
         raise BadInput([f"{path}: cannot write plot: {exc.strerror}"]) from None
 
 
+def _budget(mission: Mission) -> FlightBudget:
+    try:
+        return flight_budget(mission)
+    except (OSError, ValueError) as exc:  # map.file: the loader read it, but not twice
+        raise BadInput([f"{mission.source or mission.name}: map.file: {exc}"]) from None
+
+
+def _budget_lines(b: FlightBudget) -> list[str]:
+    """The budget as text, each count against its bound (docs/spec/cli.md)."""
+    lim = b.as_dict()["limits"]
+    mib = 1024**2
+    return [f"budget: {b.steps:,} steps (at most {lim['steps']:,}), {b.vehicles} vehicle(s)",
+            f"  target measurements: {b.measurements:,} at {b.measurement_rate_hz:g} Hz "
+            f"(at most {lim['measurements']:,}, {lim['measurement_rate_hz']:g} Hz)",
+            f"  map cells: at most {b.map_cells:,} (bound {lim['map_cells_max']:,}); "
+            f"map.file voxels: {b.map_file_voxels:,}",
+            f"  memory: about {b.memory_bytes / mib:,.0f} MiB (at most "
+            f"{lim['memory_bytes'] / mib:,.0f}); log: about {b.log_bytes / mib:,.0f} MiB "
+            f"(at most {lim['log_bytes'] / mib:,.0f})"]
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
-    _load(args.mission)
-    print(json_text({"ok": True}) if args.json else "ok")
+    budget = _budget(_load(args))
+    if args.json:
+        print(json_text({"ok": True, "budget": budget.as_dict()}))
+    else:
+        print("ok")
+        print("\n".join(_budget_lines(budget)))
     return EXIT_OK
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    mission = _load(args.mission)
+    mission = _load(args)
     result = _run(mission, args.law, _occupancy(mission))
     human = sys.stderr if args.json else sys.stdout
     _table([(result.law, result)], human)
@@ -215,7 +246,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    mission = _load(args.mission)
+    mission = _load(args)
     occ = _occupancy(mission)
     results = {law: _run(mission, law, occ) for law in args.laws}
     human = sys.stderr if args.json else sys.stdout
@@ -229,7 +260,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_sitl(args: argparse.Namespace) -> int:
-    mission = _load(args.mission)
+    mission = _load(args)
     check_signing_state_flag(mission, args.signing_state, "--signing-state")
     trajectory = target_trajectory(mission)
     try:
@@ -248,11 +279,11 @@ def cmd_sitl(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    return run(args, _load(args.mission))
+    return run(args, _load(args))
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    return demo(args, _load(args.mission))
+    return demo(args, _load(args))
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:

@@ -5,9 +5,12 @@ the mission's first vehicle. ``demo`` starts the SITL harness and the companion 
 process over loopback UDP on free ports, flies the demo mission, prints the result
 table, writes the plot and the logs, and exits 0 only on intercept.
 
-Exit status of ``run``: 0 when the run ended in order (intercept, ``max_time``, the
-pilot took over, SIGINT / SIGTERM) with the vehicle left in a commanded hold or with
-the pilot; 1 when the vehicle link was lost or the autopilot refused OFFBOARD / GUIDED.
+Exit status of ``run`` (:func:`run_exit_status`): 0 when the run ended in order
+(intercept, ``max_time``, the pilot took over, SIGINT / SIGTERM, a target or geofence
+failsafe) with the vehicle left in a commanded hold or with the pilot; 1 when the vehicle
+link was lost, the autopilot refused OFFBOARD / GUIDED, the take-off failed or the daemon
+ended on an exception (outcome ``error``: the hold was commanded first, the summary says
+why in ``error``). Bad input is exit 2, before anything is sent (``companion.cli.args``).
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from companion.daemon.run import RunConfig, RunReport, run_companion
 from companion.link.factory import LinkUrlError, parse_link_url
 from companion.mavlink.signing import DEFAULT_STATE_PATH, SigningStateError, check_signing_state
 from companion.mission.model import Mission
+from companion.navigation.outcomes import Outcome
 from companion.navigation.scenario import initial_state, target_trajectory
 from companion.sim.offline import SimulationResult, VehicleRun
 from companion.sim.plot import plot_results
@@ -48,9 +52,22 @@ from sitl_harness.faults import FaultConfig
 from sitl_harness.fleet import run_fleet
 from sitl_harness.server import SitlOptions, run_sitl
 
+__all__ = ["DEMO_MISSION", "RUNTIME_FAILURES", "add_run_parsers", "check_signing_state_flag",
+           "cmd_demo", "cmd_run", "demo_engagement", "demo_fleet_engagement", "fleet_summary",
+           "run_exit_status"]
+
 DEMO_MISSION = Path(__file__).resolve().parents[2] / "config" / "missions" / "demo.yaml"
 
 _T = TypeVar("_T")
+
+# the outcomes of `parnav run` that are runtime failures (exit 1, docs/spec/cli.md)
+RUNTIME_FAILURES = (Outcome.VEHICLE_LINK_LOST, Outcome.OFFBOARD_REFUSED, Outcome.TAKEOFF_FAILED,
+                    Outcome.ERROR)
+
+
+def run_exit_status(report: RunReport) -> int:
+    """``parnav run``'s exit status for a finished run: 1 for :data:`RUNTIME_FAILURES`."""
+    return 1 if report.outcome in RUNTIME_FAILURES else 0
 
 
 def add_run_parsers(sub: argparse._SubParsersAction) -> None:
@@ -115,6 +132,8 @@ def _print_report(report: RunReport, out: TextIO) -> None:
     print(f"outcome {report.outcome}; setpoints {link['setpoints_sent']} at "
           f"{link['rate_hz']} Hz; latency p50 {link['latency_ms']['p50']} ms, p99 "
           f"{link['latency_ms']['p99']} ms; failsafes {link['failsafes'] or 'none'}", file=out)
+    if report.error:
+        print(f"error: {report.error}", file=out)
 
 
 async def _run_with_signals(coro_factory: Callable[[asyncio.Event], Awaitable[_T]]) -> _T:
@@ -162,10 +181,17 @@ def _run_config(args: argparse.Namespace, mission: Mission) -> RunConfig:
     if not MIN_RATE_HZ < rate <= MAX_RATE_HZ:
         raise BadInput([f"{where}: link.setpoint_rate_hz: {rate!r} is out of range: must be "
                         f"in ({MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}] Hz (or pass --rate)"])
+    backend = args.backend or link.backend
+    if backend != "pymavlink" and link.signing_key is not None:
+        raise BadInput([f"--backend {backend}: MAVLink signing (link.signing_key) needs the "
+                        "pymavlink backend"])
+    if backend != "pymavlink" and len(mission.vehicles) > 1:
+        raise BadInput([f"--backend {backend}: a mission with several vehicles needs the "
+                        "pymavlink backend"])
     check_signing_state_flag(mission, args.signing_state, "--signing-state")
     cfg = RunConfig(
         mission=mission, vehicle_url=args.vehicle or link.vehicle_url,
-        target_url=args.target or link.target_url, backend=args.backend or link.backend,
+        target_url=args.target or link.target_url, backend=backend,
         rate_hz=rate, log_dir=args.log, takeoff_alt_m=args.takeoff,
         connect_timeout_s=args.connect_timeout,
         vehicle_index=0 if args.vehicle_name is None else names.index(args.vehicle_name))
@@ -180,7 +206,7 @@ def cmd_run(args: argparse.Namespace, mission: Mission) -> int:
     _print_report(report, sys.stderr if args.json else sys.stdout)
     if args.json:
         print(json_text(report.summary()))
-    return 1 if report.outcome in ("vehicle_link_lost", "offboard_refused") else 0
+    return run_exit_status(report)
 
 
 async def demo_engagement(mission: Mission, *, autopilot: str = "px4",

@@ -43,8 +43,10 @@ def simulate_validator():
 
 
 def test_validate_ok_and_json():
-    assert run("validate", str(MISSIONS / "demo.yaml")).stdout.strip() == "ok"
-    assert json.loads(run("validate", "--json", str(MISSIONS / "demo.yaml")).stdout) == {"ok": True}
+    text = run("validate", str(MISSIONS / "demo.yaml")).stdout.splitlines()
+    assert text[0] == "ok" and text[1].startswith("budget: 1,800 steps")
+    out = json.loads(run("validate", "--json", str(MISSIONS / "demo.yaml")).stdout)
+    assert out["ok"] is True and out["budget"]["steps"] == 1800
 
 
 def test_simulate_json_matches_schema_and_log_and_plot(tmp_path, simulate_validator):

@@ -11,8 +11,12 @@ from pathlib import Path
 import pytest
 from helpers.paths import MISSIONS
 
+from companion.cli.common import json_text
 from companion.cli.main import main
+from companion.cli.run import run_exit_status
+from companion.daemon.report import RunReport
 from companion.link.factory import LinkUrlError, parse_link_url
+from companion.mission.loader import load_mission
 
 DEMO = str(MISSIONS / "demo.yaml")
 KEY = "ab" * 32
@@ -208,3 +212,66 @@ def test_simulate_json_is_strict_json(tmp_path: Path, capsys) -> None:
         json.loads(out, parse_constant=lambda c: pytest.fail(f"{c} in --json output"))
     else:
         assert "speed" in err and out == ""
+
+
+def _world_readable_signed(tmp_path: Path) -> Path:
+    mission = _signed_mission(tmp_path)
+    mission.chmod(0o644)
+    return mission
+
+
+@pytest.mark.parametrize("command", ["validate", "simulate", "compare"])
+def test_mission_warnings_are_printed_and_strict_refuses(command: str, tmp_path: Path,
+                                                         capsys) -> None:
+    mission = str(_world_readable_signed(tmp_path))
+    extra = ["--laws", "parallel"] if command == "compare" else []
+    rc, _, err = cli([command, mission, *extra], capsys)
+    assert rc == 0 and "warning: link.signing_key:" in err, err
+    rc, out, err = cli([command, mission, "--strict", "--json", *extra], capsys)
+    assert rc == 2 and "warning: link.signing_key:" in err and "--strict" in err, err
+    assert out == ""
+
+
+@pytest.mark.parametrize("command", ["run", "sitl", "demo"])
+def test_strict_refuses_before_any_socket(command: str, tmp_path: Path, capsys,
+                                          vehicle_socket: socket.socket) -> None:
+    mission = str(_world_readable_signed(tmp_path))
+    argv = {"run": run_argv(vehicle_socket, "--signing-state", str(tmp_path / "ts")),
+            "sitl": ["sitl", DEMO, "--signing-state", str(tmp_path / "ts")],
+            "demo": ["demo", DEMO, "--out", str(tmp_path / "out")]}[command]
+    argv[1] = mission
+    rc, _, err = cli([*argv, "--strict"], capsys)
+    assert rc == 2 and "warning: link.signing_key:" in err and "--strict" in err, err
+    assert_nothing_sent(vehicle_socket)
+
+
+def test_validate_prints_the_flight_budget(capsys) -> None:
+    rc, out, _ = cli(["validate", DEMO, "--json"], capsys)
+    budget = json.loads(out)["budget"]
+    assert rc == 0 and budget["steps"] == 1800 and budget["vehicles"] == 1
+    assert {"measurements", "map_cells_max", "memory_bytes", "log_bytes",
+            "limits"} <= set(budget)
+    rc, out, _ = cli(["validate", DEMO], capsys)
+    assert out.splitlines()[0] == "ok" and "budget: 1,800 steps" in out
+
+
+@pytest.mark.parametrize(("outcome", "status"), [
+    ("error", 1), ("takeoff_failed", 1), ("vehicle_link_lost", 1), ("offboard_refused", 1),
+    ("intercepted", 0), ("max_time", 0), ("stopped_by_signal", 0), ("pilot_override:POSCTL", 0),
+    ("no_target", 0)])
+def test_run_exit_status_of_each_outcome(outcome: str, status: int) -> None:
+    report = RunReport(load_mission(MISSIONS / "demo.yaml"), "parallel", "chaser")
+    report.outcome = outcome
+    if outcome == "error":
+        report.error = "RuntimeError: boom"
+        assert json.loads(json_text(report.summary()))["error"] == "RuntimeError: boom"
+    assert run_exit_status(report) == status
+
+
+def test_run_signed_mission_with_mavsdk_exits_2(tmp_path: Path, capsys,
+                                                vehicle_socket: socket.socket) -> None:
+    argv = run_argv(vehicle_socket, "--backend", "mavsdk")
+    argv[1] = str(_signed_mission(tmp_path))
+    rc, _, err = cli(argv, capsys)
+    assert rc == 2 and "--backend mavsdk" in err, err
+    assert_nothing_sent(vehicle_socket)
