@@ -52,9 +52,9 @@ from sitl_harness.faults import FaultConfig
 from sitl_harness.fleet import run_fleet
 from sitl_harness.server import SitlOptions, run_sitl
 
-__all__ = ["DEMO_MISSION", "RUNTIME_FAILURES", "add_run_parsers", "check_signing_state_flag",
-           "cmd_demo", "cmd_run", "demo_engagement", "demo_fleet_engagement", "fleet_summary",
-           "run_exit_status"]
+__all__ = ["DEMO_MISSION", "LOG_FILES", "RUNTIME_FAILURES", "add_run_parsers",
+           "check_signing_state_flag", "cmd_demo", "cmd_run", "demo_engagement",
+           "demo_fleet_engagement", "fleet_summary", "run_exit_status"]
 
 DEMO_MISSION = Path(__file__).resolve().parents[2] / "config" / "missions" / "demo.yaml"
 
@@ -63,6 +63,10 @@ _T = TypeVar("_T")
 # the outcomes of `parnav run` that are runtime failures (exit 1, docs/spec/cli.md)
 RUNTIME_FAILURES = (Outcome.VEHICLE_LINK_LOST, Outcome.OFFBOARD_REFUSED, Outcome.TAKEOFF_FAILED,
                     Outcome.ERROR)
+
+
+# the files the daemon writes in `--log DIR` (companion/daemon/run.py)
+LOG_FILES = ("flight.jsonl", "flight.tlog")
 
 
 def run_exit_status(report: RunReport) -> int:
@@ -188,6 +192,10 @@ def _run_config(args: argparse.Namespace, mission: Mission) -> RunConfig:
     if backend != "pymavlink" and len(mission.vehicles) > 1:
         raise BadInput([f"--backend {backend}: a mission with several vehicles needs the "
                         "pymavlink backend"])
+    for name in LOG_FILES:  # what the daemon opens in --log DIR
+        if args.log is not None and (args.log / name).exists() and \
+                not (args.log / name).is_file():
+            raise BadInput([f"--log: {args.log / name} exists and is not a regular file"])
     check_signing_state_flag(mission, args.signing_state, "--signing-state")
     cfg = RunConfig(
         mission=mission, vehicle_url=args.vehicle or link.vehicle_url,

@@ -275,3 +275,12 @@ def test_run_signed_mission_with_mavsdk_exits_2(tmp_path: Path, capsys,
     rc, _, err = cli(argv, capsys)
     assert rc == 2 and "--backend mavsdk" in err, err
     assert_nothing_sent(vehicle_socket)
+
+
+@pytest.mark.parametrize("name", ["flight.jsonl", "flight.tlog"])
+def test_run_log_file_in_place_exits_2(name: str, tmp_path: Path, capsys,
+                                       vehicle_socket: socket.socket) -> None:
+    (tmp_path / "log" / name).mkdir(parents=True)  # a directory where the log file goes
+    rc, _, err = cli(run_argv(vehicle_socket, "--log", str(tmp_path / "log")), capsys)
+    assert rc == 2 and "--log" in err and name in err, err
+    assert_nothing_sent(vehicle_socket)
