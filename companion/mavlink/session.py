@@ -23,7 +23,9 @@ It follows ``docs/spec/mavlink-notes.md``:
   mode only when a later heartbeat of the vehicle (same system and component) shows it
   too, after the autopilot answered the MAV_CMD_REQUEST_MESSAGE (HEARTBEAT) the session
   sends at once, or at least 0.5 s later; so one spoofed heartbeat never changes
-  ``status.mode``.
+  ``status.mode``. The armed flag follows the same rule (arm / disarm requested and
+  acknowledged: at once). Replies go to the address of the vehicle's heartbeats; an
+  impostor's address takes over only after 3 s without one from it.
 * Own telemetry gets the target's scrutiny: only the vehicle's system and component
   (1); LOCAL_POSITION_NED in ``time_boot_ms`` order where 0 is no free pass and a stamp
   may not lead the arrival clock by more than 2 s
@@ -185,6 +187,8 @@ class MavlinkSession(CommandVerbs, DatagramSession):
                                           zero_unstamped=False)
         self._position_gate = MotionGate()
         self._modes = ModeConfirmation()
+        self._arming = ModeConfirmation()  # the same rule for the armed flag
+        self._vehicle_addr_s = -math.inf  # last heartbeat from vehicle_addr
 
     # ------------------------------------------------------------------ the four verbs
     # (receive_datagram, next_event: DatagramSession)
@@ -313,7 +317,7 @@ class MavlinkSession(CommandVerbs, DatagramSession):
             self._reject("gated", "heartbeat of another system or component", m)
             return
         self._accept()
-        self.vehicle_addr = addr if addr is not None else self.vehicle_addr
+        self._follow_address(addr, now_s)
         self.autopilot = AUTOPILOT_NAMES.get(m.autopilot, "generic")
         self.vehicle_type = m.type
         was_connected, seen_before = self.connected, self.last_heartbeat_s is not None
@@ -326,10 +330,27 @@ class MavlinkSession(CommandVerbs, DatagramSession):
                                            m.base_mode, m.custom_mode, m.type))
         if self._modes.decide(self.mode, mode, raw, now_s):  # else: waits to be confirmed
             self._take_mode(mode, raw)
-        elif self._modes.wants_heartbeat(now_s):  # the autopilot's answer confirms or not
+        arming = "armed" if armed else "disarmed"
+        if self._arming.decide(None if not seen_before else _ARMING[self.armed], arming,
+                               arming, now_s):
+            self._take_armed(armed, not seen_before)
+        if self._modes.wants_heartbeat(now_s) | self._arming.wants_heartbeat(now_s):
+            # a claim waits: the autopilot's answer confirms it or not
             self.send_command(mavlink2.MAV_CMD_REQUEST_MESSAGE,
                               (float(mavlink2.MAVLINK_MSG_ID_HEARTBEAT),), now_s=now_s)
-        if armed != self.armed or not seen_before:
+
+    def _follow_address(self, addr: Addr | None, now_s: float) -> None:
+        """Replies go where the vehicle's heartbeats come from; another address takes
+        over only after the current one sent none for HEARTBEAT_TIMEOUT_S (an impostor
+        cannot divert our commands while the vehicle's heartbeats flow)."""
+        if addr is None:
+            return
+        if (self.vehicle_addr is None or addr == self.vehicle_addr
+                or now_s - self._vehicle_addr_s > HEARTBEAT_TIMEOUT_S):
+            self.vehicle_addr, self._vehicle_addr_s = addr, now_s
+
+    def _take_armed(self, armed: bool, first: bool) -> None:
+        if armed != self.armed or first:
             self._events.put(ArmedChanged(armed))
         self.armed = armed
 
@@ -379,6 +400,12 @@ class MavlinkSession(CommandVerbs, DatagramSession):
             self._events.put(acked)
             if acked.command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
                 self._modes.heartbeat_answered()
+                self._arming.heartbeat_answered()
+            if (acked.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
+                    and acked.result == mavlink2.MAV_RESULT_ACCEPTED):
+                arm_claim = self._arming.acknowledged()
+                if arm_claim is not None:
+                    self._take_armed(arm_claim.mode == "armed", False)
             if acked.command in _MODE_COMMANDS and acked.result == mavlink2.MAV_RESULT_ACCEPTED:
                 claim = self._modes.acknowledged()  # the vehicle may have shown it already
                 if claim is not None:
@@ -409,6 +436,7 @@ class MavlinkSession(CommandVerbs, DatagramSession):
                                     m.get_srcComponent()))
 
 
+_ARMING = {True: "armed", False: "disarmed"}
 _MODE_COMMANDS = frozenset({mavlink2.MAV_CMD_DO_SET_MODE, mavlink2.MAV_CMD_NAV_TAKEOFF,
                             mavlink2.MAV_CMD_NAV_LAND})
 _HANDLERS = {

@@ -47,6 +47,7 @@ class CommandVerbs:
     _out: list[tuple[bytes, Addr | None]]
     _requests: PendingRequests
     _modes: ModeConfirmation
+    _arming: ModeConfirmation
     _next_id: int
     _statustext_id: int
     _start_s: float
@@ -85,9 +86,11 @@ class CommandVerbs:
 
     def arm(self, *, now_s: float) -> int:
         """MAV_CMD_COMPONENT_ARM_DISARM p1 = 1 (docs/spec/mavlink-notes.md "Modes")."""
+        self._arming.request("armed")
         return self.send_command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), now_s=now_s)
 
     def disarm(self, *, now_s: float) -> int:
+        self._arming.request("disarmed")
         return self.send_command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), now_s=now_s)
 
     def takeoff(self, alt_m: float, *, now_s: float) -> int:

@@ -234,3 +234,18 @@ def test_a_burst_ahead_between_genuine_samples_never_moves_the_reference() -> No
         for j in range(10):
             assert order.check(900_000 + 200 * k + j, t + 0.001 * j) is not None
     assert order.last_ms == 10_000 + 20 * 199
+
+
+def test_a_spoofed_disarmed_heartbeat_is_not_taken_and_does_not_divert_replies() -> None:
+    s, peer = flying()
+    hb = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_QUADROTOR, PX4, CUSTOM,
+                                            PX4_OFFBOARD, mavlink2.MAV_STATE_ACTIVE, 3)
+    s.receive_datagram(Peer().pack(hb), IMPOSTOR, 2.1)  # disarmed, from elsewhere
+    assert s.armed and s.vehicle_addr == VEHICLE
+    s.send_velocity_ned([0.0, 0.0, 0.0], now_s=2.12)
+    assert {addr for _, addr in s.datagrams_to_send(2.12)} == {VEHICLE}
+    # the companion's own disarm, acknowledged: taken at the first heartbeat
+    s.disarm(now_s=2.2)
+    s.receive_datagram(peer.ack(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM), VEHICLE, 2.25)
+    s.receive_datagram(peer.pack(hb), VEHICLE, 2.3)
+    assert not s.armed

@@ -268,8 +268,13 @@ def test_set_mode_px4_encodes_main_and_sub_mode():
     assert (cmd.target_system, cmd.target_component) == (1, 1)
     s.receive_datagram(peer.ack(mavlink2.MAV_CMD_DO_SET_MODE), VEHICLE, clock.now)
     s.receive_datagram(peer.heartbeat(PX4, CUSTOM, PX4_HOLD), VEHICLE, clock.now)  # disarmed
+    sent_of(s, clock.now, "COMMAND_LONG")  # our heartbeat request (the claim waits)
+    clock.now += 1.0
+    s.receive_datagram(peer.heartbeat(PX4, CUSTOM, PX4_HOLD), VEHICLE, clock.now)  # confirmed
+    assert not s.armed
     s.set_mode("hold", now_s=clock.now)
-    (cmd,) = sent_of(s, clock.now, "COMMAND_LONG")
+    (cmd,) = [c for c in sent_of(s, clock.now, "COMMAND_LONG")
+              if c.command == mavlink2.MAV_CMD_DO_SET_MODE]  # not the request's retry
     assert (cmd.param1, cmd.param2, cmd.param3) == (1.0, 4.0, 3.0)  # AUTO.LOITER
     with pytest.raises(ValueError, match="no mode"):
         s.set_mode("warp", now_s=clock.now)
