@@ -55,6 +55,7 @@ from companion.campaign.outcome import RunOutcomes, fly
 from companion.campaign.plan import CampaignInputError, CampaignPlan, PointSpec
 from companion.campaign.result import CampaignResult, Collector, keep_per_run
 from companion.campaign.stop import POLL_S, CampaignStopped, StopFlag
+from companion.mission.loader import MissionError
 from companion.mission.model import Mission
 from companion.navigation.scenario import MissionInputError, target_path
 from companion.navigation.world import occupancy_for
@@ -88,7 +89,12 @@ def _built(point: PointSpec) -> tuple[Mission, OccupancyMap | None]:
     hit = _CACHE.get(point.fingerprint)
     if hit is not None:
         return hit
-    mission = point.mission()
+    try:  # valid when planned; a worker of another build may still refuse it
+        mission = point.mission()
+    except MissionError as exc:
+        note = ", ".join(f"--sweep {k}={v}" for k, v in point.overrides)
+        raise CampaignInputError([str(p) + (f" (with {note})" if note else "")
+                                  for p in exc.problems]) from None
     try:
         occupancy = occupancy_for(mission)
     except (OSError, ValueError) as exc:

@@ -7,6 +7,7 @@ and numpy percentiles over those runs.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -369,12 +370,17 @@ def test_a_stopped_ray_campaign_returns_its_finished_runs(local_ray):
 
 @pytest.mark.timeout(600)  # Ray starts worker processes: slow on a loaded machine
 def test_bad_input_found_by_a_worker_is_reported_by_every_backend(local_ray):
-    # valid as a file, but the heading is not finite after k = 40: simulate refuses it
+    # a worker rebuilds the point's mission from its YAML mapping, and may refuse what
+    # the planner accepted (a Ray node of another build): here a heading that is not
+    # finite after k = 40, which the worker's loader (or its simulator) refuses
     text = mission_text().replace('"-0.6 + 0.8*sin(0.25*t)"', '"sqrt(40 - k)"')
-    p = plan(4, text=text)
+    good = plan(4)
+    bad_raw, _ = parse_raw_text(text, "m.yaml")
+    p = dataclasses.replace(good, points=(dataclasses.replace(
+        good.points[0], raw=bad_raw, fingerprint="sqrt(40 - k)"),))
     with pytest.raises(CampaignInputError) as one:
         run_local(p, workers=1)
-    assert one.value.lines[0].startswith("m.yaml: target: ")
+    assert one.value.lines[0].startswith("m.yaml: target")
     with pytest.raises(CampaignInputError) as pool:
         run_local(p, workers=2, chunk=1)
     with pytest.raises(CampaignInputError) as on_ray:
