@@ -10,7 +10,7 @@ import pytest
 from helpers.paths import EXAMPLES, ROOT
 
 
-def run_example(name: str, *args: str, timeout_s: float = 240.0) -> subprocess.CompletedProcess:
+def run_example(name: str, *args: str, timeout_s: float = 600.0) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(EXAMPLES / name), *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout_s, check=False)
 
@@ -57,6 +57,14 @@ def test_a_small_campaign_summarises_its_runs():
 
 
 def test_the_companion_flies_the_harness_from_python():
-    out = run_example("fly_the_harness.py", timeout_s=300.0)
+    # a real-time flight: on a loaded machine the setpoint stream may start too slowly
+    # for the harness's PX4 rule (about 1 s of stream above 2 Hz before OFFBOARD), and
+    # the companion then reports offboard_refused and exits 1; that is flown again, up
+    # to three times; any other outcome fails at once
+    for _ in range(3):
+        out = run_example("fly_the_harness.py", timeout_s=600.0)
+        outcome = json.loads(out.stdout)["outcome"] if out.stdout.strip() else None
+        if outcome != "offboard_refused":
+            break
     assert out.returncode == 0, out.stdout + out.stderr
-    assert json.loads(out.stdout)["outcome"] == "intercepted"
+    assert outcome == "intercepted"

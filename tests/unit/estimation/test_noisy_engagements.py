@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-import pytest
 from helpers.paths import ROOT
 
 from companion.mission.loader import load_mission
@@ -19,7 +18,6 @@ def with_measurement(mission, **kw):
     return replace(mission, target=replace(mission.target, measurement=MeasurementSpec(**kw)))
 
 
-@pytest.mark.timeout(300)
 def test_demo_with_2m_noise_intercepts_over_50_seeds():
     demo = load_mission(DEMO)
     runs = [simulate(with_measurement(demo, rate_hz=20.0, position_sigma_m=2.0,

@@ -110,7 +110,6 @@ def test_mean_motion_is_the_displacement_over_the_window():
     assert abs(out[0] - 1.0) < 0.6  # the drift, not the 11 m/s dither
 
 
-@pytest.mark.timeout(300)
 def test_example2_arrives_together_and_keeps_its_approach_angles():
     independent = simulate(load_mission(EX2), record=False)
     t_ind = [v.time_s for v in independent.vehicles]

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from helpers.obstacle_scenes import (
@@ -188,7 +186,8 @@ def test_occupied_at_matches_the_boxes(scene_decomp):
     assert not np.any(scene_decomp.occupied_at(outside))
 
 
-def test_many_fine_cells_build_in_seconds():
+def test_many_fine_cells_build_and_stay_occupied():
+    # the build time is measured by benchmarks/bench_obstacles.py, not asserted here
     # ~2e5 occupied fine cells at the boundaries of a few hundred shapes
     rng = np.random.default_rng(4)
     shapes = []
@@ -201,11 +200,8 @@ def test_many_fine_cells_build_in_seconds():
             shapes.append(Box(c, rng.uniform(3, 20, 3)))
         else:
             shapes.append(Cylinder(c, rng.uniform(1, 6), rng.uniform(5, 40)))
-    t0 = time.perf_counter()
     d = decompose(shapes, 0.5, bounds_m=[[-20, -20, -20], [420, 420, 90]])
-    wall = time.perf_counter() - t0
     assert d.n_occupied > 1e5
-    assert wall < 10.0, wall
     # spot check: points inside shapes are occupied
     for s in shapes[:20]:
         lo, hi = s.aabb_m
