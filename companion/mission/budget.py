@@ -39,6 +39,7 @@ __all__ = [
     "BYTES_PER_MEASUREMENT",
     "BYTES_PER_STEP",
     "LOG_BYTES_PER_VEHICLE_STEP",
+    "MAP_BASE_BYTES",
     "MAX_LOG_BYTES",
     "MAX_MAP_CELLS",
     "MAX_MEASUREMENTS",
@@ -54,7 +55,7 @@ __all__ = [
 MAX_STEPS = 1_000_000  # max_time / sample_time: 14 h at 20 Hz, far past any battery
 MAX_MEASUREMENT_RATE_HZ = 1000.0  # target.measurement.rate_hz: no tracker samples faster
 MAX_MEASUREMENTS = 2_000_000  # rate_hz x max_time: 2x the step bound
-MAX_MAP_CELLS = 5_000_000  # upper bound of the map's cells (about 2 GB at build time)
+MAX_MAP_CELLS = 20_000_000  # upper bound of the map's cells: about 1.2 GB and 30 s to build
 MAX_MEMORY_BYTES = 4 * 1024**3  # the whole estimate: 4 GiB, a small machine's share
 MAX_LOG_BYTES = 2 * 1024**3  # steps x vehicles x row size: 2 GiB of CSV / JSONL
 
@@ -67,10 +68,14 @@ LOG_BYTES_PER_VEHICLE_STEP = 600
 BYTES_PER_STEP = 512
 # one measurement held by the measurement model's cache (6 floats + the sample)
 BYTES_PER_MEASUREMENT = 128
-# one cell of the decomposition with its FCL octree node, merged box and nearest-free
-# index entry, and the (cell, obstacle) pair arrays of the build; measured peak RSS of
-# `decompose` + `map_from_decomposition` divided by the built leaves, rounded up
-BYTES_PER_MAP_CELL = 400
+# per cell of the estimate (map_cell_bound): the decomposition with its FCL octree node,
+# merged box and nearest-free index entry, and the (cell, obstacle) pairs of the build.
+# Measured growth of peak RSS of obstacles.occupancy.mission_map over city_block.yaml at
+# 1, 0.5 and 0.25 m: 104, 181, 639 MB for estimates of 0.57, 2.6, 10.5 million cells,
+# so at most 64 B per estimated cell above a fixed part (the clearance grid, whose size
+# is capped by obstacles.clearance_bound.MAX_CELLS): twice that, plus the fixed part
+BYTES_PER_MAP_CELL = 128
+MAP_BASE_BYTES = 100 * 1024**2
 
 _SQRT3 = math.sqrt(3.0)
 
@@ -174,7 +179,7 @@ def flight_budget(mission: Mission, voxel_boxes_m: np.ndarray | None = None) -> 
                                vox.reshape(-1, 2, 3))
     memory = (steps * (n_vehicles + 1) * BYTES_PER_STEP
               + min(measurements, 10**15) * BYTES_PER_MEASUREMENT
-              + cells * BYTES_PER_MAP_CELL)
+              + (MAP_BASE_BYTES + cells * BYTES_PER_MAP_CELL if has_map else 0))
     return FlightBudget(
         steps=steps,
         vehicles=n_vehicles,
@@ -210,16 +215,18 @@ def map_cell_bound(shapes: Sequence[Primitive], resolution_m: float, bounds_m: A
         bounds_m = default_bounds_m(list(shapes), vox)
     ws_lo, ws_hi = snap_bounds_keys(bounds_m, r)
     ws = np.stack([ws_lo, ws_hi]).astype(float)  # key units from here on
-    # every obstacle as an axis-aligned box in key units, with its shell volume function
-    boxes = np.array([s.aabb_m / r + KEY_ORIGIN for s in shapes], float).reshape(-1, 2, 3)
+    shells = _Shells(shapes)
+    # every obstacle's bounding box in key units, in the order of _Shells
+    boxes = np.array([s.aabb_m / r + KEY_ORIGIN for s in shells.shapes], float).reshape(-1, 2, 3)
     vk = vox / r + KEY_ORIGIN
     voxels = _VoxelSplit(vk, ws)
     total = 0.0
     for level in range(1, TREE_DEPTH + 1):
         size = float(1 << level)
         split = 0.0
-        for shape, box in zip(shapes, boxes, strict=True):
-            split += min(_box_cells(box, ws, size, TOL_M / r), _shell_cells(shape, size * r))
+        if len(boxes):
+            in_box = _box_cells(boxes, ws, size, TOL_M / r)
+            split += float(np.sum(np.minimum(in_box, shells.cells(size * r))))
         split += _edge_cells(boxes, ws, size) + _edge_cells(vk, ws, size)
         split += voxels.split(level)
         # and never more than the level's cells overlapping the workspace
@@ -233,10 +240,11 @@ def _axis_cells(lo: np.ndarray, hi: np.ndarray, size: float, tol: float) -> np.n
     return np.maximum(n, 0.0)
 
 
-def _box_cells(box: np.ndarray, ws: np.ndarray, size: float, tol: float) -> float:
-    """Level cells meeting the obstacle's bounding box inside the workspace."""
-    lo, hi = np.maximum(box[0], ws[0]), np.minimum(box[1], ws[1])
-    return 0.0 if np.any(hi < lo) else float(np.prod(_axis_cells(lo, hi, size, tol)))
+def _box_cells(boxes: np.ndarray, ws: np.ndarray, size: float, tol: float) -> np.ndarray:
+    """Per (K, 2, 3) box, the level cells meeting it inside the workspace."""
+    lo, hi = np.maximum(boxes[:, 0], ws[0]), np.minimum(boxes[:, 1], ws[1])
+    n = np.prod(_axis_cells(lo, hi, size, tol), axis=1)
+    return np.where(np.all(hi >= lo, axis=1), n, 0.0)
 
 
 def _edge_cells(boxes: np.ndarray, ws: np.ndarray, size: float) -> float:
@@ -256,22 +264,29 @@ def _edge_cells(boxes: np.ndarray, ws: np.ndarray, size: float) -> float:
     return float(np.sum(faces * others))
 
 
-def _shell_cells(shape: Primitive, s: float) -> float:
-    """Volume of the points within ``sqrt(3) s`` of the shape's boundary, over ``s**3``."""
-    d = _SQRT3 * s + TOL_M
-    if isinstance(shape, Sphere):
-        rad = shape.radius_m
-        vol = 4.0 / 3.0 * math.pi * ((rad + d) ** 3 - max(rad - d, 0.0) ** 3)
-    elif isinstance(shape, Box):
-        size = np.asarray(shape.size_m, float)
-        vol = float(np.prod(size + 2 * d) - np.prod(np.maximum(size - 2 * d, 0.0)))
-    elif isinstance(shape, Cylinder):
-        rad, h = shape.radius_m, shape.height_m
-        inner = max(rad - d, 0.0) ** 2 * max(h - 2 * d, 0.0)
-        vol = math.pi * ((rad + d) ** 2 * (h + 2 * d) - inner)
-    else:  # pragma: no cover - Primitive is closed
-        return math.inf
-    return vol / s**3
+class _Shells:
+    """Volume of the points within ``sqrt(3) s`` of each shape's boundary, over ``s**3``
+    (vectorised over the shapes, spheres first, then boxes, then cylinders)."""
+
+    def __init__(self, shapes: Sequence[Primitive]) -> None:
+        sph = [x for x in shapes if isinstance(x, Sphere)]
+        box = [x for x in shapes if isinstance(x, Box)]
+        cyl = [x for x in shapes if isinstance(x, Cylinder)]
+        self.shapes: list[Primitive] = [*sph, *box, *cyl]
+        self.sph_r = np.array([x.radius_m for x in sph], float)
+        self.box_s = np.array([x.size_m for x in box], float).reshape(-1, 3)
+        self.cyl_rh = np.array([(x.radius_m, x.height_m) for x in cyl], float).reshape(-1, 2)
+
+    def cells(self, s: float) -> np.ndarray:
+        d = _SQRT3 * s + TOL_M
+        r = self.sph_r
+        sph = 4.0 / 3.0 * math.pi * ((r + d) ** 3 - np.maximum(r - d, 0.0) ** 3)
+        b = self.box_s
+        box = np.prod(b + 2 * d, axis=1) - np.prod(np.maximum(b - 2 * d, 0.0), axis=1)
+        cr, ch = self.cyl_rh[:, 0], self.cyl_rh[:, 1]
+        inner = np.maximum(cr - d, 0.0) ** 2 * np.maximum(ch - 2 * d, 0.0)
+        cyl = math.pi * ((cr + d) ** 2 * (ch + 2 * d) - inner)
+        return np.concatenate([sph, box, cyl]) / s**3
 
 
 class _VoxelSplit:

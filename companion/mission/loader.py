@@ -7,7 +7,11 @@ The entry points of the mission format, over the stages of the ``mission`` sub-p
 2. :mod:`companion.mission.validation` checks it against the JSON Schema and the
    rules the schema cannot express;
 3. :mod:`companion.mission.building` turns it into the typed :class:`Mission` of
-   :mod:`companion.mission.model`.
+   :mod:`companion.mission.model`;
+4. :mod:`companion.mission.feasibility` proves the built mission can be flown: the
+   map file parsed, the :mod:`companion.mission.budget` within its bounds, every
+   angle expression finite over the flight, no start inside an obstacle; and fills
+   in :attr:`Mission.warnings` (a signing key in a file others can read).
 
 Errors are collected, not raised one at a time: everything wrong with a file is
 reported at once as a :class:`MissionError` holding one :class:`Problem` per issue
@@ -20,10 +24,12 @@ Later code may change the raw dictionary before it is validated (CLI overrides):
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
 from companion.mission.building import build_mission
+from companion.mission.feasibility import check_flight
 from companion.mission.model import Mission
 from companion.mission.problems import (
     KeyParts,
@@ -76,7 +82,11 @@ def mission_from_raw(
     validate_raw(raw, report, base_dir)
     if report.problems:
         raise MissionError(report.sorted())
-    return build_mission(raw, base_dir, source)
+    mission = build_mission(raw, base_dir, source)
+    warnings = check_flight(mission, report)
+    if report.problems:
+        raise MissionError(report.sorted())
+    return dataclasses.replace(mission, warnings=warnings) if warnings else mission
 
 
 def parse_mission_text(text: str, file: str = "<string>", base_dir: Path | None = None) -> Mission:

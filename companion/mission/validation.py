@@ -4,8 +4,9 @@
 :mod:`companion.mission.yaml_safety`, maybe changed by CLI overrides) to a
 :class:`~companion.mission.problems.Reporter`, as short messages that never echo a
 value that may be a secret. The schema is ``companion/schemas/mission.schema.json``
-(``docs/spec/mission-format.md``); the checks beyond it are finiteness, the step
-budget (:data:`MAX_STEPS`), speed limits, angle expressions, unique vehicle names,
+(``docs/spec/mission-format.md``); the checks beyond it are finiteness, physical
+bounds (:mod:`companion.mission.bounds`), the step budget (:data:`MAX_STEPS`, from
+:mod:`companion.mission.budget`), speed limits, angle expressions, unique vehicle names,
 waypoints against a heading, dropout intervals, bounds, ``map.file`` and the signing
 key.
 """
@@ -23,6 +24,8 @@ from typing import Any, TypeGuard
 
 import jsonschema
 
+from companion.mission.bounds import check_physical_bounds
+from companion.mission.budget import MAX_STEPS
 from companion.mission.expressions import Expression, ExpressionError, compile_expression, constant
 from companion.mission.problems import Reporter, format_key_path, walk_raw
 
@@ -36,7 +39,6 @@ __all__ = [
     "validate_raw",
 ]
 
-MAX_STEPS = 10_000_000  # max_time / sample_time: guards against runaway engagements
 DEFAULT_V_MIN = 0.1
 HEX_KEY = re.compile(r"[0-9a-fA-F]{64}")
 _MAX_INT = 10**300  # larger integers cannot become floats
@@ -305,7 +307,8 @@ def _check_bounds(value: Any, parts: list[str | int], report: Reporter) -> None:
 
 def _check_numbers(raw: dict[str, Any], report: Reporter) -> None:
     """No NaN, no infinity but where it means "unlimited", no integer too large for a
-    float; at most :data:`MAX_STEPS` steps of ``sample_time`` in ``max_time``."""
+    float, nothing past its physical bound (:mod:`companion.mission.bounds`); at most
+    :data:`MAX_STEPS` steps of ``sample_time`` in ``max_time``."""
     for parts, value in walk_raw(raw, []):
         if isinstance(value, float) and not math.isfinite(value):
             path = format_key_path(parts)
@@ -313,6 +316,7 @@ def _check_numbers(raw: dict[str, Any], report: Reporter) -> None:
                 report(parts, "must be a finite number")
         elif is_number(value) and not _finite(value):
             report(parts, "number is too large")
+    check_physical_bounds(raw, report)
 
     sample_time, max_time = raw.get("sample_time", 0.05), raw.get("max_time", 300.0)
     if _finite(sample_time) and _finite(max_time) and sample_time > 0 and max_time > 0:

@@ -24,6 +24,9 @@ from companion.mission.loader import (
     parse_mission_text,
 )
 from companion.mission.model import BoxSpec, CylinderSpec, SphereSpec
+from obstacles.decomposition import decompose
+from obstacles.octomap_file import write_bt
+from obstacles.primitives import Box
 
 KEY = "0123456789abcdef" * 4  # a valid 32-byte signing key, hex
 
@@ -56,7 +59,7 @@ vehicles:
       los_yaw: "pi/10 + 0*k"
       N: 4.0
   - name: v2
-    position: [0, 0, 0]
+    position: [0, 0, -20]
     speed: -20
     guidance: {{law: ppn, case: "4"}}
 target:
@@ -138,10 +141,16 @@ def only_problem(text: str) -> Problem:
     return problems[0]
 
 
+def write_map(path: Path) -> Path:
+    """A real (small) OctoMap file: one 2 m box at (100, 100, 100), 0.5 m cells."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    box = Box(np.array([100.0, 100.0, 100.0]), np.array([2.0, 2.0, 2.0]))
+    return write_bt(decompose([box], 0.5, bounds_m=[[90, 90, 90], [110, 110, 110]]), path)
+
+
 @pytest.fixture
 def full_file(tmp_path: Path) -> Path:
-    (tmp_path / "maps").mkdir()
-    (tmp_path / "maps" / "city.bt").write_bytes(b"")
+    write_map(tmp_path / "maps" / "city.bt")
     path = tmp_path / "full.yaml"
     path.write_text(FULL)
     return path
@@ -296,7 +305,7 @@ name: n
 frame: ned
 vehicles:
   - name: v
-    position: [1, 2, -3]
+    position: [1, 2, -13]
     speed: 10
     heading: 0.5
 target:
@@ -314,7 +323,7 @@ geofence:
 """
     m = parse_mission_text(text)
     assert m.frame == "ned"
-    np.testing.assert_array_equal(m.vehicles[0].position_m, [2, 1, 3])
+    np.testing.assert_array_equal(m.vehicles[0].position_m, [2, 1, 13])
     assert m.vehicles[0].heading_rad == 0.5
     np.testing.assert_array_equal(m.target.position_m, [20, 10, 30])
     np.testing.assert_array_equal(np.stack(m.target.waypoints_m), [[5, 4, 6], [8, 7, 9]])
@@ -332,8 +341,7 @@ geofence:
 def test_spec_example_loads(tmp_path: Path) -> None:
     """The block of docs/spec/mission-format.md, placeholders filled in, is a valid mission."""
     text = FULL.replace("frame: enu", "frame: ned").replace("case: 2", "case: auto")
-    (tmp_path / "maps").mkdir()
-    (tmp_path / "maps" / "city.bt").write_bytes(b"")
+    write_map(tmp_path / "maps" / "city.bt")
     m = parse_mission_text(text, base_dir=tmp_path)
     assert m.map is not None and m.map.file == tmp_path / "maps" / "city.bt"
     assert m.vehicles[0].guidance.case is None
