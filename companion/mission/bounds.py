@@ -77,5 +77,6 @@ def check_physical_bounds(raw: dict[str, Any], report: Reporter) -> None:
             continue
         _, bound, unit = PHYSICAL_BOUNDS[match.lastindex - 1]
         if abs(value) > bound:
-            shown = f"{value:.3g}" if abs(value) < 10**300 else "a huge number"
+            huge = isinstance(value, int) and abs(value) > 10**300  # no float for it
+            shown = "a huge number" if huge else f"{float(value):.3g}"
             report(parts, f"must be at most {bound:g} {unit} in magnitude (got {shown})")

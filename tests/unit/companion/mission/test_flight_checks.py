@@ -6,11 +6,14 @@ from __future__ import annotations
 import json
 import os
 import re
+import subprocess
+import sys
 import tracemalloc
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import MAPS, MISSIONS, ROOT
 
 from companion.mission.bounds import PHYSICAL_BOUNDS
 from companion.mission.budget import (
@@ -29,7 +32,6 @@ from obstacles.decomposition import decompose
 from obstacles.octomap_file import write_bt
 from obstacles.primitives import Box
 from sitl_harness.models.target import TargetTrajectory
-from tests.helpers.paths import MAPS, MISSIONS, ROOT
 
 KEY = "0123456789abcdef" * 4
 
@@ -214,6 +216,20 @@ BOUND_CASES = [
 @pytest.mark.parametrize("old, new, key", BOUND_CASES, ids=[c[2] for c in BOUND_CASES])
 def test_absurd_numbers_are_refused(old: str, new: str, key: str) -> None:
     assert "must be at most" in one_problem(BASE.replace(old, new, 1), key).message
+
+
+@pytest.mark.parametrize("command", ["validate", "simulate"])
+def test_a_speed_of_1e308_exits_2_before_anything_flies(command: str, tmp_path: Path) -> None:
+    """It used to fly, exit 0 and print NaN and Infinity in the --json summary."""
+    path = tmp_path / "fast.yaml"
+    path.write_text(BASE.replace("    speed: 20", "    speed: 1e308\n    limits: {v_max: 1e308}"))
+    parnav = Path(sys.executable).with_name("parnav")
+    proc = subprocess.run([str(parnav), command, str(path), "--json"], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert f"{path}:7: vehicles[0].speed: must be at most 1000 m/s in magnitude (got 1e+308)" \
+        in proc.stderr
+    assert "NaN" not in proc.stdout and "Infinity" not in proc.stdout
 
 
 def test_unlimited_still_means_infinity() -> None:
