@@ -284,3 +284,14 @@ def test_run_log_file_in_place_exits_2(name: str, tmp_path: Path, capsys,
     rc, _, err = cli(run_argv(vehicle_socket, "--log", str(tmp_path / "log")), capsys)
     assert rc == 2 and "--log" in err and name in err, err
     assert_nothing_sent(vehicle_socket)
+
+
+def test_demo_bad_default_signing_state_exits_2(tmp_path: Path, capsys,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("HOME", str(tmp_path))  # the default state file is under ~
+    state = tmp_path / ".local" / "state" / "parnav" / "signing_ts"
+    state.parent.mkdir(parents=True)
+    state.write_text("garbage")
+    rc, _, err = cli(["demo", str(_signed_mission(tmp_path)), "--out", str(tmp_path / "out")],
+                     capsys)
+    assert rc == 2 and "signing state" in err and str(state) in err, err
