@@ -257,6 +257,29 @@ def test_a_damaged_map_file_is_refused(damage: str, tmp_path: Path) -> None:
     assert "bad.bt" in problem.message and problem.line == 13
 
 
+LOOPBACK = "127.0.0.1:9"  # nothing listens: nothing may be sent before the refusal anyway
+
+
+@pytest.mark.parametrize("command, flags", [
+    ("validate", []),
+    ("simulate", ["--json"]),
+    ("sitl", ["--vehicle-url", f"udpout://{LOOPBACK}", "--target-url", f"udpout://{LOOPBACK}"]),
+    ("run", ["--vehicle", f"udpout://{LOOPBACK}", "--target", "udpin://127.0.0.1:0",
+             "--connect-timeout", "2"]),
+])
+def test_every_subcommand_refuses_a_corrupt_map_file_with_exit_2(
+        command: str, flags: list[str], tmp_path: Path) -> None:
+    """A corrupt .bt used to pass validate and end run / sitl with exit 1."""
+    (tmp_path / "bad.bt").write_bytes((MAPS / "pillars.bt").read_bytes()[:400])
+    path = tmp_path / "m.yaml"
+    path.write_text(BASE + "map:\n  file: bad.bt\n  bounds: [[-10, -10, 0], [300, 10, 40]]\n")
+    parnav = Path(sys.executable).with_name("parnav")
+    proc = subprocess.run([str(parnav), command, str(path), *flags], capture_output=True,
+                          text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert f"{path}:13: map.file: not a readable OctoMap .bt file (bad.bt)" in proc.stderr
+
+
 def test_a_good_map_file_is_read_at_load(tmp_path: Path) -> None:
     write_map(tmp_path / "good.bt")
     text = BASE + "map:\n  file: good.bt\n"
