@@ -161,7 +161,8 @@ def flight_budget(mission: Mission, voxel_boxes_m: np.ndarray | None = None) -> 
     already (the loader does); otherwise the file is read here (``OSError`` or
     ``ValueError`` if it cannot be).
     """
-    steps = _count(mission.max_time_s / mission.sample_time_s)
+    # the validation's count (a ratio a hair above an integer is that integer)
+    steps = _count(mission.max_time_s / mission.sample_time_s - 1e-9)
     n_vehicles = len(mission.vehicles)
     rate = mission.target.measurement.rate_hz
     rate_hz = float(rate) if rate is not None else 1.0 / mission.sample_time_s
@@ -170,7 +171,8 @@ def flight_budget(mission: Mission, voxel_boxes_m: np.ndarray | None = None) -> 
     if voxel_boxes_m is None and spec is not None and spec.file is not None:
         voxel_boxes_m = read_bt_occupied(spec.file).boxes_m
     vox = np.zeros((0, 2, 3)) if voxel_boxes_m is None else np.asarray(voxel_boxes_m, float)
-    has_map = bool(mission.obstacles) or len(vox) > 0 or (spec is not None and spec.file)
+    has_map = (bool(mission.obstacles) or len(vox) > 0
+               or (spec is not None and spec.file is not None))
     cells = 0
     if has_map:
         resolution = spec.resolution_m if spec is not None else 1.0
