@@ -65,18 +65,23 @@ class PymavlinkVehicleLink:
                  component_id: int = COMPANION_COMPONENT_ID,
                  vehicle_system_id: int | None = None, expected_autopilot: str | None = None,
                  tlog_path: str | Path | None = None, telemetry_rate_hz: float | None = None,
-                 ardupilot_hold_mode: str = "LOITER", signer: Signer | None = None) -> None:
+                 ardupilot_hold_mode: str = "LOITER", signer: Signer | None = None,
+                 tlog_max_bytes: int | None = None) -> None:
         """``telemetry_rate_hz`` asks the vehicle for LOCAL_POSITION_NED at that rate
         (MAV_CMD_SET_MESSAGE_INTERVAL) on connect; ``ardupilot_hold_mode`` is LOITER or
         BRAKE (docs/spec/mavlink-notes.md "Modes"); ``signer`` signs the link and requires signed
-        vehicle traffic (:mod:`companion.mavlink.signing`)."""
+        vehicle traffic (:mod:`companion.mavlink.signing`); ``tlog_max_bytes`` bounds the
+        tlog (default :data:`~companion.link.tlog.TLOG_MAX_BYTES`). A tlog that stops
+        (write error, size bound, free-space floor) is said once by STATUSTEXT
+        (warning) and counted (``tlog_errors``, ``tlog_dropped``); the flight goes on."""
         if ardupilot_hold_mode not in ("LOITER", "BRAKE"):
             raise ValueError("ardupilot_hold_mode must be LOITER or BRAKE")
         self._shell = UdpShell(
             lambda now: MavlinkSession(now_s=now, system_id=system_id,
                                        component_id=component_id,
                                        vehicle_system_id=vehicle_system_id, signer=signer),
-            url, self._on_event, tlog_path)
+            url, self._on_event, tlog_path, tlog_max_bytes=tlog_max_bytes,
+            on_tlog_stopped=self._tlog_stopped)
         self._signed = signer is not None
         self._expected_autopilot = expected_autopilot
         self._telemetry_rate_hz = telemetry_rate_hz
@@ -115,6 +120,12 @@ class PymavlinkVehicleLink:
         if isinstance(event, VehicleTelemetryUpdated):
             self._telemetry_seq += 1
         self._pulse.fire()
+
+    def _tlog_stopped(self, why: str) -> None:
+        core = self._shell.core
+        if isinstance(core, MavlinkSession) and core.vehicle_system is not None:
+            core.send_statustext(f"parnav: tlog stopped: {why}"[:50],
+                                 mavlink2.MAV_SEVERITY_WARNING, now_s=self._shell.now())
 
     async def _reply(self, request_id: int, timeout_s: float, origin: str) -> Event:
         fut: asyncio.Future[Event] = asyncio.get_running_loop().create_future()

@@ -50,14 +50,18 @@ class UdpShell(asyncio.DatagramProtocol):
 
     def __init__(self, core_factory: Callable[[float], SansIoCore], url: str,
                  on_events: Callable[[Event], None], tlog_path: str | Path | None,
-                 *, tlog_max_bytes: int | None = None) -> None:
+                 *, tlog_max_bytes: int | None = None,
+                 on_tlog_stopped: Callable[[str], None] | None = None) -> None:
         """``tlog_max_bytes``: the tlog's size bound (None: the
-        :data:`~companion.link.tlog.TLOG_MAX_BYTES` default)."""
+        :data:`~companion.link.tlog.TLOG_MAX_BYTES` default); ``on_tlog_stopped(why)``
+        is called once, from :meth:`service`, when the tlog stops."""
         self.url = parse_udp_url(url)
         self._core_factory = core_factory
         self._on_event = on_events
         self._tlog_path = tlog_path
         self._tlog_max_bytes = tlog_max_bytes
+        self._on_tlog_stopped = on_tlog_stopped
+        self._tlog_stop_told = False
         self.core: SansIoCore | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._transport: asyncio.DatagramTransport | None = None
@@ -146,6 +150,10 @@ class UdpShell(asyncio.DatagramProtocol):
             self._on_event(event)
         if self._tlog is not None:
             self._tlog.maybe_flush(now)
+            if self._tlog.stopped is not None and not self._tlog_stop_told:
+                self._tlog_stop_told = True
+                if self._on_tlog_stopped is not None:
+                    self._on_tlog_stopped(self._tlog.stopped)
         if self._timer is not None:
             self._timer.cancel()
         assert self._loop is not None

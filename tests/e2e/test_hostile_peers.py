@@ -240,9 +240,10 @@ def test_unauthenticated_60_kb_datagrams_do_not_grow_the_tlog(tmp_path):
 @pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full (ENOSPC)")
 def test_a_full_log_disk_is_counted_and_the_link_flies_on(tmp_path):
     """The tlog on /dev/full (every write fails with ENOSPC, no root needed): counted in
-    ``tlog_errors``, logging stops, the link connects and streams as usual."""
+    ``tlog_errors``, logging stops (said once by STATUSTEXT), the link connects and
+    streams as usual."""
 
-    async def main() -> tuple[dict[str, object], int, str | None]:
+    async def main() -> tuple[dict[str, object], int, str | None, dict[str, Any]]:
         link = PymavlinkVehicleLink("udpin://127.0.0.1:0", tlog_path="/dev/full")
         await link.open()
         port = link.local_address[1]
@@ -264,13 +265,15 @@ def test_a_full_log_disk_is_counted_and_the_link_flies_on(tmp_path):
             assert telemetry is not None and link.status.connected
             received = int(box["h"].autopilot.counters["setpoints_received"])
             tlog = link._shell.tlog  # the writer itself: why it stopped
-            return link.counters(), received, None if tlog is None else tlog.stopped
+            counters, stopped = link.counters(), None if tlog is None else tlog.stopped
         finally:
             await link.close()
             stop.set()
-            await asyncio.wait_for(sitl, 10.0)
+            summary = await asyncio.wait_for(sitl, 10.0)
+        return counters, received, stopped, summary
 
-    counters, received, stopped = run_virtual(main(), 120)
+    counters, received, stopped, summary = run_virtual(main(), 120)
     assert counters["tlog_errors"] == 1 and int(counters["tlog_dropped"]) > 0, counters
     assert stopped is not None and "write error" in stopped
     assert received >= 200  # the flight went on
+    assert summary["vehicle"]["received_by_type"].get("STATUSTEXT", 0) == 1
