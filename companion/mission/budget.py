@@ -92,11 +92,14 @@ class FlightBudget:
     map_file_voxels: int  # occupied leaves of map.file (0: no file)
     memory_bytes: int
     log_bytes: int
+    # steps of the companion daemon, which steps at link.setpoint_rate_hz, not sample_time
+    link_steps: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: every count, the estimates, and the bound each is held to."""
         return {
             "steps": self.steps,
+            "link_steps": self.link_steps,
             "vehicles": self.vehicles,
             "measurement_rate_hz": self.measurement_rate_hz,
             "measurements": self.measurements,
@@ -120,6 +123,10 @@ class FlightBudget:
         out: list[tuple[tuple[str | int, ...], str]] = []
         if self.steps > MAX_STEPS:
             out.append((("max_time",), f"max_time / sample_time is {self.steps:.3g} steps; "
+                        f"at most {MAX_STEPS:,} are allowed"))
+        if self.link_steps > MAX_STEPS:
+            out.append((("link", "setpoint_rate_hz"),
+                        f"setpoint_rate_hz x max_time is {self.link_steps:.3g} daemon steps; "
                         f"at most {MAX_STEPS:,} are allowed"))
         if self.measurement_rate_hz > MAX_MEASUREMENT_RATE_HZ:
             out.append((("target", "measurement", "rate_hz"),
@@ -163,6 +170,7 @@ def flight_budget(mission: Mission, voxel_boxes_m: np.ndarray | None = None) -> 
     """
     # the validation's count (a ratio a hair above an integer is that integer)
     steps = _count(mission.max_time_s / mission.sample_time_s - 1e-9)
+    link_steps = _count(mission.max_time_s * mission.link.setpoint_rate_hz - 1e-9)
     n_vehicles = len(mission.vehicles)
     rate = mission.target.measurement.rate_hz
     rate_hz = float(rate) if rate is not None else 1.0 / mission.sample_time_s
@@ -190,7 +198,9 @@ def flight_budget(mission: Mission, voxel_boxes_m: np.ndarray | None = None) -> 
         map_cells=cells,
         map_file_voxels=len(vox),
         memory_bytes=memory,
-        log_bytes=steps * n_vehicles * LOG_BYTES_PER_VEHICLE_STEP,
+        # a row per step and vehicle: the simulator's per sample, the daemon's per setpoint
+        log_bytes=max(steps, link_steps) * n_vehicles * LOG_BYTES_PER_VEHICLE_STEP,
+        link_steps=link_steps,
     )
 
 

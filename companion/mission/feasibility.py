@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.mission.budget import flight_budget
+from companion.mission.budget import FlightBudget, flight_budget
 from companion.mission.expressions import Expression
 from companion.mission.model import Mission
 from companion.mission.problems import Reporter
@@ -61,7 +61,7 @@ def check_flight(mission: Mission, report: Reporter) -> tuple[str, ...]:
     for parts, message in over:
         report(list(parts), message)
     if not over:  # the sample count is bounded: the expressions can be evaluated
-        _check_expressions(mission, budget.steps, report)
+        _check_expressions(mission, budget, report)
     _check_starts(mission, vox, report)
     return signing_key_warnings(mission)
 
@@ -101,7 +101,8 @@ def _read_map_file(mission: Mission, report: Reporter) -> tuple[np.ndarray | Non
 
 
 def _first_non_finite(expr: Expression, n_samples: int, Ts: float) -> int | None:
-    """The first step ``k`` in ``0..n_samples-1`` where ``expr(k, k Ts)`` is not finite."""
+    """The first step ``k`` in ``0..n_samples-1`` where ``expr(k, k Ts)`` is not finite
+    (``n_samples`` is at most ``2 MAX_STEPS + 2``: the budget is checked first)."""
     if expr.is_constant:
         return None if math.isfinite(expr.constant_value()) else 0
     for start in range(0, n_samples, CHUNK):
@@ -113,27 +114,35 @@ def _first_non_finite(expr: Expression, n_samples: int, Ts: float) -> int | None
     return None
 
 
-def _check_expressions(mission: Mission, steps: int, report: Reporter) -> None:
+def _check_expressions(mission: Mission, budget: FlightBudget, report: Reporter) -> None:
     """Every angle expression finite over the flight. The target model
     (``sitl_harness.models.target``) computes its trajectory ahead, up to twice the
-    steps asked for, so the target's angles are checked to ``max(2 (steps + 1), 64)``."""
-    Ts = mission.sample_time_s
-    checks: list[tuple[list[str | int], Expression, int]] = []
+    steps asked for, so the target's angles are checked to ``max(2 (steps + 1), 64)``.
+    The vehicles' LOS angles are evaluated by the simulator at ``(k, k sample_time)``
+    and by the daemon, which steps at ``link.setpoint_rate_hz``, at ``(k, k / rate)``:
+    both grids are checked."""
+    Ts, steps = mission.sample_time_s, budget.steps
+    checks: list[tuple[list[str | int], Expression, int, float]] = []
     target = mission.target
     if not target.waypoints_m:
         ahead = max(2 * (steps + 1), 64)
-        checks += [(["target", "flight_path_angle"], target.flight_path_angle, ahead),
-                   (["target", "heading"], target.heading, ahead)]
+        checks += [(["target", "flight_path_angle"], target.flight_path_angle, ahead, Ts),
+                   (["target", "heading"], target.heading, ahead, Ts)]
+    link_Ts = 1.0 / mission.link.setpoint_rate_hz
     for i, v in enumerate(mission.vehicles):
         for key in ("los_pitch", "los_yaw"):
             expr = getattr(v.guidance, key)
             if expr is not None:
-                checks.append((["vehicles", i, "guidance", key], expr, steps + 1))
-    for parts, expr, n in checks:
-        k = _first_non_finite(expr, n, Ts)
+                checks += [(["vehicles", i, "guidance", key], expr, steps + 1, Ts),
+                           (["vehicles", i, "guidance", key], expr, budget.link_steps + 1,
+                            link_Ts)]
+    refused: set[tuple[str | int, ...]] = set()
+    for parts, expr, n, dt in checks:
+        k = None if tuple(parts) in refused else _first_non_finite(expr, n, dt)
         if k is not None:
-            report(parts, f"not finite at t = {k * Ts:g} s (k = {k}): an angle must be finite "
-                   f"over the whole flight (checked up to t = {(n - 1) * Ts:g} s)")
+            refused.add(tuple(parts))
+            report(parts, f"not finite at t = {k * dt:g} s (k = {k}): an angle must be finite "
+                   f"over the whole flight (checked up to t = {(n - 1) * dt:g} s)")
 
 
 def _check_starts(mission: Mission, vox: np.ndarray | None, report: Reporter) -> None:

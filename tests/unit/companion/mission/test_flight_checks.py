@@ -121,6 +121,15 @@ def test_ten_million_steps_are_refused() -> None:
     assert "steps" in problem.message and f"{MAX_STEPS:,}" in problem.message
 
 
+def test_the_daemons_steps_are_bounded() -> None:
+    """The daemon steps at link.setpoint_rate_hz (50 Hz by default), not at sample_time:
+    1e5 steps of 1 s are 5e6 daemon steps."""
+    text = BASE.replace("sample_time: 0.05", "sample_time: 1").replace(
+        "max_time: 60", "max_time: 100000")
+    problem = one_problem(text, "link.setpoint_rate_hz")
+    assert "daemon steps" in problem.message
+
+
 def test_the_log_size_is_bounded() -> None:
     """1e6 steps are allowed for one vehicle, not for four (2.4 GB of rows)."""
     long = BASE.replace("sample_time: 0.05", "sample_time: 0.01").replace(
@@ -136,6 +145,7 @@ def test_the_budget_of_a_mission_is_printable() -> None:
     assert isinstance(budget, FlightBudget)
     d = json.loads(json.dumps(budget.as_dict()))
     assert d["steps"] == 1800 and d["vehicles"] == 1 and d["map_file_voxels"] > 0
+    assert d["link_steps"] == 90 * 50  # link.setpoint_rate_hz defaults to 50 Hz
     assert d["measurement_rate_hz"] == pytest.approx(20.0)
     assert d["limits"]["steps"] == MAX_STEPS
     assert d["memory_bytes"] > 0 and d["log_bytes"] > 0
@@ -303,6 +313,17 @@ def test_a_vehicle_los_angle_non_finite_mid_flight_is_refused() -> None:
     text = BASE.replace("    speed: 20", los)
     problem = one_problem(text, "vehicles[0].guidance.los_pitch")
     assert "t = 3.05 s" in problem.message
+
+
+def test_a_los_angle_of_k_is_checked_on_the_daemons_steps_too() -> None:
+    """sqrt(40 - k) is finite for the simulator's 30 steps of 0.1 s, not for the
+    daemon's 150 steps at 50 Hz over the same 3 s."""
+    los = '    speed: 20\n    guidance: {los_yaw: "sqrt(40 - k)"}'
+    text = BASE.replace("sample_time: 0.05", "sample_time: 0.1").replace(
+        "max_time: 60", "max_time: 3").replace("    speed: 20", los)
+    problems = [p for p in problems_of(text) if p.key_path == "vehicles[0].guidance.los_yaw"]
+    assert len(problems) == 1
+    assert "not finite at t = 0.82 s (k = 41)" in problems[0].message
 
 
 def test_the_target_is_checked_as_far_as_its_model_computes() -> None:
