@@ -84,6 +84,7 @@ async def fly(m: Mission, tmp: Path, attack: Attack, *, target_port: int | None 
         await until(lambda: box["h"].autopilot.mode == "OFFBOARD", 60.0)
         await attack(("127.0.0.1", vport), box["h"])
 
+    attack_task: asyncio.Task[None] | None = None
     try:
         await asyncio.wait_for(ready.wait(), 10.0)
         cfg = RunConfig(mission=m, vehicle_url=f"udpin://127.0.0.1:{vport}",
@@ -91,9 +92,10 @@ async def fly(m: Mission, tmp: Path, attack: Attack, *, target_port: int | None 
                         signing_state_path=tmp / "signing_ts")
         attack_task = asyncio.create_task(attacker())
         report = await run_companion(cfg, stop)
-        attack_task.cancel()
-        await asyncio.gather(attack_task, return_exceptions=True)
     finally:
+        if attack_task is not None:
+            attack_task.cancel()
+            await asyncio.gather(attack_task, return_exceptions=True)
         sitl_stop.set()
         summary = await asyncio.wait_for(sitl, 10.0)
     return report, summary
