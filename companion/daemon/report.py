@@ -128,6 +128,11 @@ class RunReport:
                 else round(1000.0 * self.link_rtt_max_s, 3),
                 "received": int(self.counters.get("received", 0)),
                 "rejected": rejected,
+                # own positions refused as impossible jumps (also in invalid_values)
+                "implausible": int(self.counters.get("implausible", 0)),
+                # the tlog stopped by a write error, its size bound or the free-space floor
+                "tlog": {"errors": int(self.counters.get("tlog_errors", 0)),
+                         "dropped": int(self.counters.get("tlog_dropped", 0))},
             },
             # the flight log's degradation (companion/daemon/jsonl_log.py)
             "log": {"errors": int(self.counters.get("log_errors", 0)),

@@ -48,6 +48,8 @@ __all__ = [
     "run_companion",
 ]
 
+# integer link counters beside ``received`` / ``rejected`` (companion/link/interface.py)
+LINK_EXTRA_COUNTERS = ("implausible", "tlog_errors", "tlog_dropped")
 GUARD_BUDGET_PERIODS = 0.5  # the guard's candidate search may take half a loop period
 ARM_TIMEOUT_S = 15.0  # the arm command's answer and the armed heartbeat
 
@@ -249,10 +251,13 @@ async def _unless_stopped(coro: Coroutine[Any, Any, None], stop: asyncio.Event) 
 
 
 def _merge_counters(a: dict, b: dict) -> dict:
-    """The vehicle's and the target's link counters added up."""
+    """The vehicle's and the target's link counters added up: ``received``, ``rejected``
+    by reason, and the pymavlink links' ``implausible``, ``tlog_errors``, ``tlog_dropped``."""
     rejected: dict[str, int] = {}
     for src in (a.get("rejected", {}), b.get("rejected", {})):
         for k, v in src.items():
             rejected[k] = rejected.get(k, 0) + int(v)
-    return {"received": int(a.get("received", 0)) + int(b.get("received", 0)),
-            "rejected": rejected}
+    merged: dict = {"rejected": rejected}
+    for key in ("received", *LINK_EXTRA_COUNTERS):
+        merged[key] = int(a.get(key, 0)) + int(b.get(key, 0))
+    return merged

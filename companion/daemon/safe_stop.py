@@ -98,12 +98,8 @@ class SafeStop:
     async def disarm(self) -> bool:
         """Disarm a vehicle on the ground (the take-off failed); False if it did not."""
         self.commanded = "disarm"
-        disarm = getattr(self.vehicle, "disarm", None)  # not in the VehicleLink protocol
-        if disarm is None:
-            self.report("stop: this link cannot disarm", 3)
-            return False
         try:
-            await asyncio.wait_for(disarm(DISARM_TIMEOUT_S), DISARM_TIMEOUT_S + 0.5)
+            await asyncio.wait_for(self.vehicle.disarm(DISARM_TIMEOUT_S), DISARM_TIMEOUT_S + 0.5)
         except Exception as exc:
             self.report(f"stop: disarm not accepted: {exc}", 3)
             return False

@@ -154,9 +154,13 @@ class PymavlinkVehicleLink:
         if reply.result != mavlink2.MAV_RESULT_ACCEPTED:
             raise LinkError(reply.result_name, origin, f"MAV_CMD {reply.command}")
 
-    async def _set_mode(self, mode: str, want: str, origin: str, timeout_s: float) -> None:
+    async def _set_mode(self, mode: str, want: str, origin: str, timeout_s: float,
+                        always: bool = False) -> None:
+        """Ask for ``mode`` and wait for a heartbeat in it. Skipped when the session's
+        (confirmed) mode already is ``want``, unless ``always``: the hold, land and RTL
+        of a failsafe or a stop are always sent (DO_SET_MODE is idempotent)."""
         deadline = self._shell.now() + timeout_s
-        if self.session.mode == want:
+        if self.session.mode == want and not always:
             return
         await self._command(lambda now: self.session.set_mode(mode, now_s=now), origin,
                             timeout_s)
@@ -296,7 +300,7 @@ class PymavlinkVehicleLink:
     async def hold(self, timeout_s: float) -> None:
         """PX4 AUTO.LOITER, ArduPilot LOITER (or BRAKE, see the constructor)."""
         mode = self._ardupilot_hold if self.session.autopilot == "ardupilot" else "hold"
-        await self._set_mode(mode, "hold", "hold()", timeout_s)
+        await self._set_mode(mode, "hold", "hold()", timeout_s, always=True)
 
     async def land(self, timeout_s: float) -> None:
         """MAV_CMD_NAV_LAND; returns once the vehicle reports LAND (or is on the ground)."""
