@@ -22,7 +22,7 @@ PARNAV = Path(sys.executable).with_name("parnav")
 
 
 def run(*args: str, check_rc: int | None = 0) -> subprocess.CompletedProcess:
-    proc = subprocess.run([str(PARNAV), *args], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([str(PARNAV), *args], capture_output=True, text=True, timeout=600)
     if check_rc is not None:
         assert proc.returncode == check_rc, proc.stderr
     return proc

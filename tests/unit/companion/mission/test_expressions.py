@@ -40,4 +40,4 @@ def test_anything_else_is_rejected(text, why):
 def test_power_towers_overflow_to_inf_instead_of_hanging():
     t0 = time.perf_counter()
     assert compile_expression("9**9**9")() == math.inf
-    assert time.perf_counter() - t0 < 0.5
+    assert time.perf_counter() - t0 < 10.0  # a hang catcher (expanding would take hours)

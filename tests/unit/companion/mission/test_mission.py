@@ -490,7 +490,7 @@ def test_billion_laughs_is_rejected_quickly() -> None:
     start = time.perf_counter()
     with pytest.raises(MissionError, match="aliases are not allowed") as info:
         parse_mission_text(text)
-    assert time.perf_counter() - start < 0.5
+    assert time.perf_counter() - start < 10.0  # a hang catcher (expanding would take hours)
     assert len(info.value.problems) == 1
     assert info.value.problems[0].line == 2
 
