@@ -30,6 +30,7 @@ from companion.mission.model import (
     MeasurementSpec,
     Mission,
     ObstacleSpec,
+    PlannerSpec,
     SphereSpec,
     TargetSpec,
     VehicleSpec,
@@ -159,6 +160,17 @@ class _Builder:
             file=resolve_file(m["file"], self.base_dir) if "file" in m else None,
             safety_margin_m=float(m.get("safety_margin", 1.0)),
             detection_range_m=float(m.get("detection_range", 30.0)),
+            planner=self.planner(m.get("planner", {})),
+        )
+
+    def planner(self, p: dict[str, Any]) -> PlannerSpec:
+        d = PlannerSpec()
+        return PlannerSpec(
+            enabled=bool(p.get("enabled", d.enabled)),
+            replan_hz=float(p.get("replan_hz", d.replan_hz)),
+            lookahead_s=float(p.get("lookahead_s", d.lookahead_s)),
+            min_cell_m=float(p["min_cell"]) if "min_cell" in p else None,
+            horizon_s=float(p.get("horizon", d.horizon_s)),
         )
 
     def link(self, ln: dict[str, Any]) -> LinkSpec:

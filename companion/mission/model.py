@@ -105,12 +105,30 @@ ObstacleSpec = SphereSpec | BoxSpec | CylinderSpec
 
 
 @dataclass(frozen=True)
+class PlannerSpec:
+    """``map.planner``: the global planner over the free cells and the two modes of the
+    step (docs/spec/guidance-math.md §14). ``enabled: false`` leaves the reactive guard
+    alone, exactly as before the planner existed."""
+
+    enabled: bool = True
+    replan_hz: float = 2.0  # re-plans per second of engagement time
+    lookahead_s: float = 1.0  # path following aims this many seconds of flight ahead
+    min_cell_m: float | None = None  # finest free-space cell; None = map.resolution / 4
+    horizon_s: float = 60.0  # the intercept is searched this far ahead
+
+    def min_cell_for(self, resolution_m: float) -> float:
+        """The finest free-space cell edge for a map of ``resolution_m``."""
+        return resolution_m / 4.0 if self.min_cell_m is None else self.min_cell_m
+
+
+@dataclass(frozen=True)
 class MapSpec:
     resolution_m: float = 1.0
     bounds_m: np.ndarray | None = None  # ENU [[min xyz], [max xyz]]; None = around objects + 50 m
     file: Path | None = None  # resolved against the mission file's folder
     safety_margin_m: float = 1.0
     detection_range_m: float = 30.0
+    planner: PlannerSpec = field(default_factory=PlannerSpec)
 
 
 @dataclass(frozen=True)

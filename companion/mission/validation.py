@@ -305,6 +305,28 @@ def _check_bounds(value: Any, parts: list[str | int], report: Reporter) -> None:
             report(parts, f"min must be below max on every axis ({axis}: {_g(a)} >= {_g(b)})")
 
 
+MIN_CELL_DIVISOR = 64  # map.planner.min_cell >= map.resolution / 64 (free-space cell count)
+
+
+def _check_planner(map_raw: dict[str, Any], report: Reporter) -> None:
+    """``map.planner.min_cell`` between ``map.resolution / 64`` and ``map.resolution``:
+    finer than the map's own cells is what it is for (the inflated obstacles' rounded
+    edges), but each halving can multiply the free-space octree's boundary cells by
+    four (its build time and memory), so the ratio is bounded."""
+    planner = _as_dict(map_raw.get("planner"))
+    min_cell, resolution = planner.get("min_cell"), map_raw.get("resolution", 1.0)
+    if not (is_number(min_cell) and is_number(resolution) and _finite(min_cell)
+            and _finite(resolution) and min_cell > 0 and resolution > 0):
+        return
+    if min_cell > resolution:
+        report(["map", "planner", "min_cell"],
+               f"must be at most map.resolution ({_g(resolution)}), got {_g(min_cell)}")
+    elif min_cell < resolution / MIN_CELL_DIVISOR:
+        report(["map", "planner", "min_cell"],
+               f"must be at least map.resolution / {MIN_CELL_DIVISOR} "
+               f"({_g(resolution / MIN_CELL_DIVISOR)}), got {_g(min_cell)}")
+
+
 def _check_numbers(raw: dict[str, Any], report: Reporter) -> None:
     """No NaN, no infinity but where it means "unlimited", no integer too large for a
     float, nothing past its physical bound (:mod:`companion.mission.bounds`); at most
@@ -337,6 +359,8 @@ def _semantic_problems(raw: dict[str, Any], report: Reporter, base_dir: Path | N
     for section in ("map", "geofence"):
         if "bounds" in _as_dict(raw.get(section)):
             _check_bounds(raw[section]["bounds"], [section, "bounds"], report)
+
+    _check_planner(_as_dict(raw.get("map")), report)
 
     map_file = _as_dict(raw.get("map")).get("file")
     if isinstance(map_file, str) and map_file:

@@ -621,5 +621,5 @@ def test_schema_is_valid_and_closed() -> None:
         return found
 
     closed = objects(schema)
-    assert len(closed) == 14  # root, 4 in a vehicle, 2 in target, 4 obstacle, 3 more
+    assert len(closed) == 15  # root, 4 in a vehicle, 2 in target, 4 obstacle, 4 more
     assert all(o.get("additionalProperties") is False for o in closed)
