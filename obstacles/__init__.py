@@ -18,6 +18,7 @@ from obstacles.box_index import FreeCellIndex
 from obstacles.brute_force import BruteForceMap
 from obstacles.cell_map import CellMap
 from obstacles.clearance_bound import ClearanceBound
+from obstacles.clearance_field import ClearanceField
 from obstacles.decomposition import CellDecomposition, decompose
 from obstacles.fcl_map import FclBoxMap, FclOcTreeMap
 from obstacles.occupancy import OccupancyMap, build_map, map_from_spec, mission_map
@@ -32,6 +33,7 @@ __all__ = [
     "CellDecomposition",
     "CellMap",
     "ClearanceBound",
+    "ClearanceField",
     "Cylinder",
     "FclBoxMap",
     "FclOcTreeMap",
