@@ -21,6 +21,7 @@ from obstacles.clearance_bound import ClearanceBound
 from obstacles.clearance_field import ClearanceField
 from obstacles.decomposition import CellDecomposition, decompose
 from obstacles.fcl_map import FclBoxMap, FclOcTreeMap
+from obstacles.free_space import FreeSpace
 from obstacles.occupancy import OccupancyMap, build_map, map_from_spec, mission_map
 from obstacles.octomap_file import write_bt
 from obstacles.octomap_read import BtOccupancy, read_bt_occupied
@@ -38,6 +39,7 @@ __all__ = [
     "FclBoxMap",
     "FclOcTreeMap",
     "FreeCellIndex",
+    "FreeSpace",
     "OccupancyMap",
     "Sphere",
     "build_map",
