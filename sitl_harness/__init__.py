@@ -9,7 +9,9 @@ Sans-I/O cores, driven with the time by their caller:
 - :mod:`sitl_harness.target_publisher`: :class:`TargetPublisher`, the mission's target
   as FOLLOW_TARGET or GLOBAL_POSITION_INT;
 - :mod:`sitl_harness.faults`: :class:`FaultInjector`, seeded link faults;
-- :mod:`sitl_harness.contact`: :class:`ContactMonitor`, swept-volume obstacle contact.
+- :mod:`sitl_harness.contact`: :class:`ContactMonitor`, swept-volume obstacle contact;
+- :mod:`sitl_harness.worlds`: :func:`random_world` / :func:`world_family`, seeded
+  obstacle missions (walls with gaps, U-traps, mazes, clutter) as plain mappings.
 
 The asyncio shell: :mod:`sitl_harness.server` (:class:`SitlHarness`, :func:`run_sitl`,
 :func:`sitl_command`) with its settings (:mod:`sitl_harness.options`), links
@@ -28,8 +30,11 @@ from sitl_harness.signing_clock import SigningClock, signing_now
 from sitl_harness.target_publisher import TargetPublisher, TargetPublisherConfig
 from sitl_harness.udp import Address, Endpoint, EndpointError, LinkCounters, UdpLink, parse_url
 from sitl_harness.wire import SigningParser, Wire
+from sitl_harness.worlds import KINDS as WORLD_KINDS
+from sitl_harness.worlds import random_world, world_family
 
 __all__ = [
+    "WORLD_KINDS",
     "Address",
     "AutopilotConfig",
     "ContactMonitor",
@@ -52,9 +57,11 @@ __all__ = [
     "mavlink_message_id",
     "occupancy_of",
     "parse_url",
+    "random_world",
     "run_fleet",
     "run_sitl",
     "signing_now",
     "sitl_command",
     "tick_loop",
+    "world_family",
 ]

@@ -1,0 +1,33 @@
+# The failure issue 15 was filed on: a wall x = 80..82 fills the workspace (y = -60..60,
+# z = 0..60, ground to top) except a 16 m slot y = 2..18 just beside the line of sight
+# (y = 0), with R = 0.5 + 1 m, detection range 40 m, the vehicle at 20 m/s and the target
+# at 5 m/s behind the wall (a circle of radius 20 m about (160, 20, 30)). The reactive
+# guard alone reaches the wall and dithers against it until max_time.
+name: wall_gap16
+frame: enu
+sample_time: 0.05
+max_time: 60
+capture_radius: 1.0
+vehicles:
+  - name: chaser
+    position: [0, 0, 30]
+    speed: 20
+    radius: 0.5
+    limits: {v_min: 0.5, v_max: 20, M1: 1.0, M2: 1.2}
+    # a multicopter's response (the SITL harness's default airframe)
+    dynamics: {time_constant: 0.3, max_accel: 8}
+    guidance: {law: parallel}
+target:
+  position: [160, 0, 30]
+  speed: 5
+  flight_path_angle: "0"
+  heading: "0.25*t"
+obstacles:
+  # the wall x = 80..82 except the slot y = 2..18
+  - box: {center: [81, -29, 30], size: [2, 62, 60]}
+  - box: {center: [81, 39, 30], size: [2, 42, 60]}
+map:
+  resolution: 1.0
+  bounds: [[-20, -60, 0], [200, 60, 60]]
+  safety_margin: 1.0
+  detection_range: 40
