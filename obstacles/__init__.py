@@ -25,6 +25,7 @@ from obstacles.free_space import FreeSpace
 from obstacles.occupancy import OccupancyMap, build_map, map_from_spec, mission_map
 from obstacles.octomap_file import write_bt
 from obstacles.octomap_read import BtOccupancy, read_bt_occupied
+from obstacles.planner import PathPlanner, Plan, PlanStatus, segment_free
 from obstacles.primitives import Box, Cylinder, Sphere, primitive_from_spec
 
 __all__ = [
@@ -41,6 +42,9 @@ __all__ = [
     "FreeCellIndex",
     "FreeSpace",
     "OccupancyMap",
+    "PathPlanner",
+    "Plan",
+    "PlanStatus",
     "Sphere",
     "build_map",
     "decompose",
@@ -48,5 +52,6 @@ __all__ = [
     "mission_map",
     "primitive_from_spec",
     "read_bt_occupied",
+    "segment_free",
     "write_bt",
 ]
