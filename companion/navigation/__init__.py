@@ -4,6 +4,8 @@
 the collision guard, the geofence); a :class:`~companion.navigation.navigator.Navigator`
 holds what persists between steps. :mod:`~companion.navigation.scenario` sets the
 engagement up from the mission, :mod:`~companion.navigation.world` gives its obstacles,
+:mod:`~companion.navigation.path_mode` chooses between parallel navigation and path
+following, :mod:`~companion.navigation.planning` re-plans the global path,
 :mod:`~companion.navigation.scoring` scores it (intercept, time, miss, path, contacts)
 and :mod:`~companion.navigation.outcomes` names how it ends. The offline simulator, the
 lockstep campaign engine and the daemon all fly through this package; it imports only
@@ -16,6 +18,13 @@ from companion.navigation.outcomes import (
     Failsafe,
     Outcome,
     geofence_failsafe,
+)
+from companion.navigation.path_mode import ModeChoice, NavMode, PlanningRule, choose_mode
+from companion.navigation.planning import (
+    FreeSpaceCache,
+    Replanner,
+    planning_rule,
+    replanner_for,
 )
 from companion.navigation.scenario import (
     MissionInputError,
@@ -50,17 +59,23 @@ __all__ = [
     "EngagementScore",
     "EngagementScoreBatch",
     "Failsafe",
+    "FreeSpaceCache",
     "MissionInputError",
+    "ModeChoice",
+    "NavMode",
     "NavParams",
     "NavStep",
     "Navigator",
     "Outcome",
+    "PlanningRule",
+    "Replanner",
     "ScoredStep",
     "UnsupportedFeature",
     "arrival_entry",
     "body_contact",
     "build_law",
     "check_supported",
+    "choose_mode",
     "engagement",
     "geofence_failsafe",
     "guard_for",
@@ -71,6 +86,8 @@ __all__ = [
     "nav_params",
     "nav_step",
     "occupancy_for",
+    "planning_rule",
+    "replanner_for",
     "stop_time_s",
     "target_path",
     "target_trajectory",

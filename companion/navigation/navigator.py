@@ -19,10 +19,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from companion.navigation.path_mode import NavMode
 from companion.navigation.step import NavParams, NavStep, nav_step
 from estimation.target_estimate import PerfectMeasurementEstimator, TargetEstimate, predict
 from estimation.tracker import TargetTracker
 from guidance.limits import FlightState
+from obstacles.planner import Plan
 
 ESTIMATORS = ("auto", "raw", "cv", "ca", "imm")
 SHORT_HORIZON_S = 0.25  # up to this far past a measurement the step extrapolates cheaply
@@ -109,12 +111,15 @@ class Navigator:
 
     def step(self, k: int, t_s: float, p_enu_m: np.ndarray, flight: FlightState,
              estimate: TargetEstimate, v_flown: np.ndarray | None = None,
-             speed_m_s: float | None = None, extra_stop_s: float = 0.0) -> NavStep:
+             speed_m_s: float | None = None, extra_stop_s: float = 0.0,
+             plan: Plan | None = None) -> NavStep:
         """One :func:`~companion.navigation.step.nav_step` from this navigator's state;
-        its setpoint's flight state becomes the limiter's next reference.
-        ``extra_stop_s``: the guard's stop time added by the link this step."""
+        its setpoint's flight state becomes the limiter's next reference and its mode
+        the next step's ``prev_mode``. ``extra_stop_s``: the guard's stop time added by
+        the link this step; ``plan``: the latest global plan (None: none)."""
+        prev_mode = NavMode.PARALLEL if self.last_step is None else self.last_step.nav_mode
         s = nav_step(k, t_s, p_enu_m, flight, estimate, self.params, v_flown, speed_m_s,
-                     extra_stop_s)
+                     extra_stop_s, plan, prev_mode)
         self.last_step = s
         self._flight = s.flight
         return s

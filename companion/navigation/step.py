@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.mission.model import GuidanceSpec, VehicleSpec
+from companion.navigation.path_mode import NavMode, PlanningRule, choose_mode
 from estimation.los_covariance import los_covariance_from_parts
 from estimation.target_estimate import TargetEstimate
 from guidance.arrival import ArrivalEntry
@@ -22,6 +23,7 @@ from guidance.law import Engagement, GuidanceLaw
 from guidance.limits import FlightState, LimitFlags, RateLimits, apply_limits
 from guidance.parallel import ParallelNavigation
 from obstacles.avoidance import Guard, GuardAction
+from obstacles.planner import Plan
 
 _ZERO3 = np.zeros((3, 3))
 
@@ -39,6 +41,9 @@ class NavParams:
     # compute the LOS-angle covariance (eqs 39-48 corrected) for the record; guidance
     # does not read it, so runs that keep no record (campaigns) skip it (~17 % of a step)
     los_covariance: bool = True
+    # the two modes (docs/spec/guidance-math.md §14) with a global plan; None (the daemon
+    # today, ``map.planner.enabled: false``): the law's command through the guard alone
+    planning: PlanningRule | None = None
 
 
 @dataclass(frozen=True)
@@ -54,7 +59,7 @@ class NavStep:
     law: str
     law_mode: str
     feasible: bool
-    v_cmd: np.ndarray  # law output, before limits
+    v_cmd: np.ndarray  # the mode's command before limits: the law's, the path's or zero
     v_setpoint: np.ndarray  # what is sent: after eq (3) (and the guard)
     flight: FlightState  # polar form of v_setpoint, with the limiter's turn memory
     limited: LimitFlags
@@ -64,6 +69,9 @@ class NavStep:
     C_LOS: np.ndarray | None = None  # 2x2 covariance of (xi_L, vartheta_L), eqs 39-48 corrected
     guard_action: GuardAction = GuardAction.NONE  # what the guard did; NONE without a map
     geofence: bool = False  # the step would have left the geofence: braked instead
+    nav_mode: NavMode = NavMode.PARALLEL  # parallel navigation, path following or brake
+    plan_status: str | None = None  # the status of the plan given to the step (None: none)
+    plan: Plan | None = None  # the plan given to the step (followed when nav_mode is PATH)
 
 
 def build_law(spec: GuidanceSpec, negative_speed: bool = False) -> GuidanceLaw:
@@ -87,8 +95,10 @@ def build_law(spec: GuidanceSpec, negative_speed: bool = False) -> GuidanceLaw:
 
 def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None,
                guard: Guard | None = None, fence_m: np.ndarray | None = None,
-               los_covariance: bool = True) -> NavParams:
-    """Parameters of the step for a mission vehicle; ``law`` overrides its own."""
+               los_covariance: bool = True,
+               planning: PlanningRule | None = None) -> NavParams:
+    """Parameters of the step for a mission vehicle; ``law`` overrides its own;
+    ``planning``: the two modes with a global plan (needs a ``guard``)."""
     spec = vehicle.guidance if law is None else GuidanceSpec(
         law=law,
         case=vehicle.guidance.case if law == "parallel" else None,
@@ -106,6 +116,7 @@ def nav_params(vehicle: VehicleSpec, Ts: float, law: str | None = None,
         guard=guard,
         fence_m=None if fence_m is None else np.asarray(fence_m, dtype=float),
         los_covariance=los_covariance,
+        planning=planning if guard is not None else None,
     )
 
 
@@ -141,6 +152,8 @@ def nav_step(
     v_flown: np.ndarray | None = None,
     speed_m_s: float | None = None,
     extra_stop_s: float = 0.0,
+    plan: Plan | None = None,
+    prev_mode: NavMode = NavMode.PARALLEL,
 ) -> NavStep:
     """Compute the next velocity setpoint for one vehicle.
 
@@ -149,17 +162,30 @@ def nav_step(
     lag fan), default ``flight.velocity``; ``speed_m_s`` replaces the commanded speed
     for this step (the synchronous-arrival plan, :mod:`guidance.arrival`);
     ``extra_stop_s`` the stop time the link adds this step (measured by the daemon,
-    :meth:`obstacles.avoidance.Guard.stop_time_s`; 0 offline). The
-    collision guard, when the mission has a map, is the last stage: no setpoint whose
-    swept step touches an occupied cell leaves this function (docs/spec/guidance-math.md §13)."""
+    :meth:`obstacles.avoidance.Guard.stop_time_s`; 0 offline); ``plan``
+    the latest global plan and ``prev_mode`` the previous step's mode (both inputs: the
+    step plans nothing and remembers nothing), read only when ``params.planning`` is set:
+    then the step flies parallel navigation, path following or the brake
+    (:func:`companion.navigation.path_mode.choose_mode`, docs/spec/guidance-math.md §14),
+    every command through the same limits. The collision guard, when the mission has a
+    map, is the last stage: no setpoint whose swept step touches an occupied cell leaves
+    this function (docs/spec/guidance-math.md §13)."""
     v_V = flight.velocity
     eng = engagement(k, t_s, p_V, flight, target, params, speed_m_s)
     cmd = params.law.command(eng)
-    new_flight, flags = apply_limits(flight, cmd.v_cmd, params.limits, params.Ts)
+    v_cmd, toward, mode = cmd.v_cmd, target.p_m, NavMode.PARALLEL
+    if params.planning is not None and params.guard is not None:
+        choice = choose_mode(params.planning, params.guard.map, params.guard.config.radius_m,
+                             p_V, target.p_m, plan, prev_mode, t_s, eng.speed_m_s)
+        mode = choice.mode
+        v_cmd = v_cmd if choice.v_cmd is None else choice.v_cmd
+        toward = toward if choice.toward_m is None else choice.toward_m
+    new_flight, flags = apply_limits(flight, v_cmd, params.limits, params.Ts)
     guard_action = GuardAction.NONE
     if params.guard is not None:
+        # in PATH the guard ranks its candidates toward the look-ahead point, not the target
         decision = params.guard.step(p_V, v_V if v_flown is None else v_flown, flight,
-                                     new_flight, params.limits, params.Ts, target.p_m,
+                                     new_flight, params.limits, params.Ts, toward,
                                      extra_stop_s)
         new_flight, guard_action = decision.flight, decision.action
     fenced = False
@@ -190,9 +216,11 @@ def nav_step(
         k=k, t_s=t_s, p_V=np.asarray(p_V, dtype=float), v_V=v_V, target=target,
         rho=rho, xi_L=xi_L, vartheta_L=vartheta_L,
         law=params.law.name, law_mode=cmd.mode, feasible=cmd.feasible,
-        v_cmd=cmd.v_cmd, v_setpoint=v_sp, flight=new_flight, limited=flags,
+        v_cmd=v_cmd, v_setpoint=v_sp, flight=new_flight, limited=flags,
         rho_dot=rho_dot, xi_L_dot=xi_dot, vartheta_L_dot=th_dot, C_LOS=C_LOS,
-        guard_action=guard_action, geofence=fenced,
+        guard_action=guard_action, geofence=fenced, nav_mode=mode,
+        plan_status=None if plan is None or params.planning is None else str(plan.status),
+        plan=plan if params.planning is not None else None,
     )
 
 
