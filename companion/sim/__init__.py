@@ -9,12 +9,13 @@ its figure (matplotlib, imported only when a figure is drawn).
 
 from companion.sim.csv_log import write_csv_log
 from companion.sim.offline import SimulationResult, VehicleRun, simulate, synchronous_speeds
-from companion.sim.plot import draw_obstacles, plot_results
+from companion.sim.plot import draw_obstacles, draw_plans, plot_results
 
 __all__ = [
     "SimulationResult",
     "VehicleRun",
     "draw_obstacles",
+    "draw_plans",
     "plot_results",
     "simulate",
     "synchronous_speeds",

@@ -2,7 +2,9 @@
 
 One row per step and vehicle, true states in the mission's frame, with at least the
 contract's columns ``t,vehicle,x,y,z,vx,vy,vz,target_x,target_y,target_z``, then what
-the step computed (range, LOS angles, command before and after the limits).
+the step computed (range, LOS angles, command before and after the limits), and the
+mode of the step (``nav_mode``: parallel, path or brake) with the plan it was given
+(status and goal, empty without one; docs/spec/guidance-math.md §14).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ COLUMNS = [
     "limited_speed", "limited_M1", "limited_M2",
     "target_est_x", "target_est_y", "target_est_z", "target_sigma_x", "target_sigma_y",
     "target_sigma_z", "sigma_xi_L_rad", "sigma_vartheta_L_rad",
+    "nav_mode", "plan_status", "plan_goal_x", "plan_goal_y", "plan_goal_z",
 ]
 
 
@@ -48,6 +51,9 @@ def write_csv_log(result: SimulationResult, path: Path) -> int:
                     unc = [*(f"{x:.6f}" for x in sig), *(f"{x:.9f}" for x in s_los)]
                 else:
                     unc = ["", "", "", "", ""]
+                plan = step.plan
+                goal = ["", "", ""] if plan is None else [
+                    f"{x:.6f}" for x in to_frame(plan.goal_m)]
                 w.writerow([
                     f"{step.t_s:.6f}", run.name, *(f"{x:.6f}" for x in p),
                     *(f"{x:.6f}" for x in v), *(f"{x:.6f}" for x in pg),
@@ -55,6 +61,7 @@ def write_csv_log(result: SimulationResult, path: Path) -> int:
                     f"{step.rho:.6f}", f"{step.xi_L:.9f}", f"{step.vartheta_L:.9f}",
                     *(f"{x:.6f}" for x in c), int(step.limited.speed), int(step.limited.M1),
                     int(step.limited.M2), *(f"{x:.6f}" for x in est), *unc,
+                    str(step.nav_mode), step.plan_status or "", *goal,
                 ])
                 rows += 1
     return rows

@@ -102,6 +102,23 @@ def draw_obstacles(ax, mission, conv, cells: bool = False, max_cells: int = 4000
                    alpha=0.25, label=f"occupied cells ({len(boxes)})")
 
 
+def draw_plans(ax, plans: list, conv, colour: str, faint: int = 8) -> int:
+    """The global plans of one vehicle (``VehicleRun.plan_history``): the latest OK
+    plan's polyline dashed, and up to ``faint`` earlier OK ones faintly; returns how
+    many were drawn."""
+    ok = [p for p in plans if p.ok and len(p.waypoints_m) >= 2]
+    if not ok:
+        return 0
+    earlier = ok[:-1][:: max(1, len(ok[:-1]) // faint)] if len(ok) > 1 else []
+    for p in earlier:
+        w = conv(p.waypoints_m)
+        ax.plot(w[:, 0], w[:, 1], w[:, 2], color=colour, lw=0.5, ls=":", alpha=0.35)
+    w = conv(ok[-1].waypoints_m)
+    ax.plot(w[:, 0], w[:, 1], w[:, 2], color=colour, lw=1.0, ls="--", alpha=0.9,
+            label=f"plan at {ok[-1].t_s:.1f} s ({len(ok)} plans)")
+    return 1 + len(earlier)
+
+
 def plot_results(
     results: dict[str, SimulationResult], path: Path, title: str | None = None,
     cells: bool = False,
@@ -134,6 +151,7 @@ def plot_results(
                 name += " (no intercept)"
             ax.plot(pv[:, 0], pv[:, 1], pv[:, 2], color=c, lw=1.2, label=name)
             ax.scatter(*pv[0], color=c, marker="^", s=25)
+            draw_plans(ax, run.plan_history, conv, c)
             if run.intercept_point_m is not None:
                 ax.scatter(*conv(run.intercept_point_m), color=c, marker="*", s=120,
                            edgecolor="black", linewidths=0.5)
