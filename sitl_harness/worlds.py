@@ -182,11 +182,11 @@ def _check(mission: dict[str, Any], blocked: bool) -> bool:
 
 
 def _wall_gap(rng: np.random.Generator) -> tuple[dict[str, Any], float]:
-    H, Y = int(rng.integers(24, 34)), 30
-    xw, thick = int(rng.integers(25, 45)), int(rng.integers(1, 3))
+    H, Y = int(rng.integers(18, 27)), 22
+    xw, thick = int(rng.integers(25, 41)), int(rng.integers(1, 3))
     z0 = rng.uniform(6.0, H - 6.0)
-    width = int(rng.integers(6, 13))
-    y_lo = int(rng.integers(1, 16))
+    width = int(rng.integers(6, 11))
+    y_lo = int(rng.integers(1, 10))
     if rng.random() < 0.5:
         y_lo = -y_lo - width
     y_hi = y_lo + width
@@ -196,7 +196,7 @@ def _wall_gap(rng: np.random.Generator) -> tuple[dict[str, Any], float]:
         z_lo = int(rng.integers(3, H - width - 2))
         obstacles.append(_box([x0, y_lo, 0], [x1, y_hi, z_lo]))
         obstacles.append(_box([x0, y_lo, z_lo + width], [x1, y_hi, H]))
-    p_G = np.array([x1 + rng.uniform(18, 30), rng.uniform(-5, 5), rng.uniform(6.0, H - 6.0)])
+    p_G = np.array([x1 + rng.uniform(15, 25), rng.uniform(-5, 5), rng.uniform(6.0, H - 6.0)])
     target = _circle(rng, p_G, 2.0, 6.0, 2.0, 5.0)
     x_hi = math.ceil(p_G[0] + 6.0 + CLEARANCE_M + 2.0)
     speed = rng.uniform(10.0, 14.0)
@@ -206,9 +206,9 @@ def _wall_gap(rng: np.random.Generator) -> tuple[dict[str, Any], float]:
 
 
 def _u_trap(rng: np.random.Generator) -> tuple[dict[str, Any], float]:
-    detect = int(rng.integers(20, 31))
-    depth = detect + int(rng.integers(5, 16))
-    half_w, height = int(rng.integers(6, 12)), int(rng.integers(12, 21))
+    detect = int(rng.integers(20, 29))
+    depth = detect + int(rng.integers(5, 13))
+    half_w, height = int(rng.integers(6, 11)), int(rng.integers(10, 17))
     xm, t = int(rng.integers(25, 40)), 2
     xb = xm + depth  # the back wall's inner face
     obstacles = [
@@ -218,10 +218,10 @@ def _u_trap(rng: np.random.Generator) -> tuple[dict[str, Any], float]:
         _box([xm, -half_w - t, height], [xb + t, half_w + t, height + t]),  # roof
     ]
     z0 = rng.uniform(4.0, height - 4.0)
-    p_G = np.array([xb + t + rng.uniform(15, 25), rng.uniform(-3, 3),
+    p_G = np.array([xb + t + rng.uniform(12, 20), rng.uniform(-3, 3),
                     rng.uniform(5.0, height - 3.0)])
     target = _circle(rng, p_G, 2.0, 5.0, 2.0, 4.0)
-    pad = 14
+    pad = 10
     x_hi = math.ceil(p_G[0] + 5.0 + CLEARANCE_M + 2.0)
     Y, top = half_w + t + pad, height + t + pad
     speed = rng.uniform(10.0, 14.0)
@@ -251,8 +251,8 @@ def _maze_passages(rng: np.random.Generator, nx: int, ny: int) -> set[tuple[int,
 
 
 def _maze(rng: np.random.Generator) -> tuple[dict[str, Any], float]:
-    nx, ny = int(rng.integers(3, 6)), int(rng.integers(3, 6))
-    c, H = MAZE_CELL_M, int(rng.integers(10, 16))
+    nx, ny = int(rng.integers(3, 5)), int(rng.integers(3, 5))
+    c, H = MAZE_CELL_M, int(rng.integers(8, 13))
     open_ = _maze_passages(rng, nx, ny)
     X, Y = nx * c + 1, ny * c + 1  # the outer walls lie on the bounds
     obstacles = [_box([0, 0, 0], [1, Y, H]), _box([X - 1, 0, 0], [X, Y, H]),
@@ -291,7 +291,7 @@ def _clutter_shape(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray,
 
 
 def _clutter(rng: np.random.Generator) -> tuple[dict[str, Any], float]:
-    L, Y, H = int(rng.integers(60, 101)), int(rng.integers(20, 26)), int(rng.integers(20, 31))
+    L, Y, H = int(rng.integers(50, 81)), int(rng.integers(15, 21)), int(rng.integers(18, 25))
     top = H - 8.0  # every shape below: a free layer of 8 m under the top
     z0 = rng.uniform(5.0, top - 2.0)
     p_V = np.array([0.0, 0.0, z0])

@@ -30,6 +30,6 @@ obstacles:
   - box: {center: [81, 0, 31], size: [42, 34, 2]}    # roof z = 30..32
 map:
   resolution: 1.0
-  bounds: [[-20, -45, 0], [170, 45, 50]]
+  bounds: [[-10, -32, 0], [160, 32, 44]]
   safety_margin: 1.0
   detection_range: 30

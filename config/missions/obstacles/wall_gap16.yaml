@@ -1,7 +1,7 @@
-# The failure issue 15 was filed on: a wall x = 80..82 fills the workspace (y = -60..60,
-# z = 0..60, ground to top) except a 16 m slot y = 2..18 just beside the line of sight
+# The failure issue 15 was filed on: a wall x = 80..82 fills the workspace (y = -40..40,
+# z = 0..50, ground to top) except a 16 m slot y = 2..18 just beside the line of sight
 # (y = 0), with R = 0.5 + 1 m, detection range 40 m, the vehicle at 20 m/s and the target
-# at 5 m/s behind the wall (a circle of radius 20 m about (160, 20, 30)). The reactive
+# at 5 m/s behind the wall (a circle of radius 12.5 m about (160, 12.5, 30)). The reactive
 # guard alone reaches the wall and dithers against it until max_time.
 name: wall_gap16
 frame: enu
@@ -21,13 +21,13 @@ target:
   position: [160, 0, 30]
   speed: 5
   flight_path_angle: "0"
-  heading: "0.25*t"
+  heading: "0.4*t"
 obstacles:
   # the wall x = 80..82 except the slot y = 2..18
-  - box: {center: [81, -29, 30], size: [2, 62, 60]}
-  - box: {center: [81, 39, 30], size: [2, 42, 60]}
+  - box: {center: [81, -19, 25], size: [2, 42, 50]}
+  - box: {center: [81, 29, 25], size: [2, 22, 50]}
 map:
   resolution: 1.0
-  bounds: [[-20, -60, 0], [200, 60, 60]]
+  bounds: [[-10, -40, 0], [190, 40, 50]]
   safety_margin: 1.0
   detection_range: 40

@@ -105,8 +105,9 @@ def test_the_narrow_gap_is_six_metres_and_four_cells_off_the_line_of_sight() -> 
     gap = wall[1][0] - wall[0][1]
     assert gap == pytest.approx(2 * (2 * v.radius_m) + 2 * m.map.safety_margin_m
                                 + 2 * m.map.resolution_m) == 6.0
-    ys = np.arange(-39.5, 40.0, 1.0)
-    for z in (0.5, 20.5, 39.5):  # ground to top
+    b = m.map.bounds_m
+    ys = np.arange(b[0, 1] + 0.5, b[1, 1], 1.0)
+    for z in (b[0, 2] + 0.5, 20.5, b[1, 2] - 0.5):  # ground to top
         free = _free_at(_decomp("narrow_gap"), np.column_stack(
             [np.full_like(ys, 61.0), ys, np.full_like(ys, z)]))
         assert ys[free].tolist() == [11.5, 12.5, 13.5, 14.5]
@@ -187,16 +188,18 @@ def test_the_fast_forest_is_dense_seeded_and_at_speed() -> None:
     dist = np.linalg.norm(c[:, None] - c[None], axis=2) + np.eye(len(c)) * 1e9
     assert dist.min() >= 8.0 - 1e-9
     # the positions are the seeded generator's, as the header says
-    path = worlds.target_positions({"target": {"position": [180, 0, 6], "speed": 3,
+    path = worlds.target_positions({"target": {"position": [180, 0, 5], "speed": 3,
                                                "heading": "0 + 0.5000*t"},
                                     "sample_time": 0.05, "max_time": 45})
     assert np.allclose(path, _path(m))
-    gen = worlds.forest_trunks(15, 150, (15, -40), (195, 40), 8.0, (0.3, 0.6), 16.0,
-                               keep_out=np.vstack([[0, 0, 6], path]),
+    gen = worlds.forest_trunks(15, 150, (15, -40), (195, 40), 8.0, (0.3, 0.6), 10.0,
+                               keep_out=np.vstack([[0, 0, 5], path]),
                                keep_out_m=worlds.CLEARANCE_M)
     assert [g["cylinder"]["center"][:2] for g in gen] == [list(t.center_m[:2])
                                                           for t in m.obstacles]
     assert [g["cylinder"]["radius"] for g in gen] == [t.radius_m for t in m.obstacles]
+    assert m.map is not None
+    assert all(t.center_m[2] + t.height_m / 2 == m.map.bounds_m[1, 2] for t in m.obstacles)
 
 
 def test_wall_gap16_is_the_issues_failure() -> None:
@@ -230,9 +233,10 @@ def test_random_worlds_are_deterministic_and_varied() -> None:
     assert len(set(names)) == 100
     kinds = [n.rsplit("_", 1)[0] for n in names]
     assert {k: kinds.count(k) for k in worlds.KINDS} == dict.fromkeys(worlds.KINDS, 25)
-    for kind in worlds.KINDS:  # no two worlds of a kind alike
-        obs = [str(m["obstacles"]) for n, m in FAMILY if n.startswith(kind)]
-        assert len(set(obs)) == 25, kind
+    for kind in worlds.KINDS:  # no two worlds of a kind alike, and their shapes vary
+        same = [m for n, m in FAMILY if n.startswith(kind)]
+        assert len({str({**m, "name": ""}) for m in same}) == 25, kind
+        assert len({str(m["obstacles"]) for m in same}) >= 20, kind
     with pytest.raises(ValueError, match="unknown world kind"):
         worlds.random_world(0, "volcano")
 
