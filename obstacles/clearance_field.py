@@ -74,32 +74,43 @@ class ClearanceField:
         """The field of a decomposition's occupied cells."""
         return cls(decomp.occupied_boxes_m)
 
-    def distance_m(self, p_m: Any) -> np.ndarray:
-        """(k,) exact clearance of (k, 3) points (``inf`` when there is no box)."""
+    def distance_m(self, p_m: Any, max_range_m: float = math.inf) -> np.ndarray:
+        """(k,) exact clearance of (k, 3) points; ``inf`` beyond ``max_range_m`` (as
+        :meth:`obstacles.occupancy.OccupancyMap.clearance_m`) or when there is no box.
+
+        A finite range is much faster far from the boxes: the k-d tree queries stop at
+        ``max_range_m + h`` (~10x on the planner's classification queries).
+        """
         p = np.asarray(p_m, dtype=float).reshape(-1, 3)
         out = np.full(len(p), math.inf)
         if not self._groups:
             return out
+        rng = float(max_range_m)
         for s in range(0, len(p), CHUNK):
-            out[s:s + CHUNK] = self._chunk(p[s:s + CHUNK])
+            out[s:s + CHUNK] = self._chunk(p[s:s + CHUNK], rng)
+        out[out > rng] = math.inf
         return out
 
-    def _chunk(self, p: np.ndarray) -> np.ndarray:
+    def _chunk(self, p: np.ndarray, rng: float) -> np.ndarray:
         best = np.full(len(p), math.inf)
         bounds: list[np.ndarray] = []
         for tree, lo, hi, h in self._groups:
             k = min(self.k_nearest, tree.n)
-            d, idx = tree.query(p, k=k)
+            d, idx = tree.query(p, k=k, distance_upper_bound=rng + h + 1e-9)
             d, idx = d.reshape(len(p), k), idx.reshape(len(p), k)
-            exact = box_distance(p[:, None, :], lo[idx], hi[idx])
+            found = idx < tree.n
+            j = np.where(found, idx, 0)
+            exact = np.where(found, box_distance(p[:, None, :], lo[j], hi[j]), math.inf)
             np.minimum(best, exact.min(axis=1), out=best)
-            # cubes beyond the k nearest centres are at least d_k - h away
+            # the cubes beyond the k nearest centres are at least d_k - h away; when
+            # fewer than k were found, the others are beyond the range
             bounds.append(d[:, -1] - h if k < tree.n else np.full(len(p), math.inf))
+        cap = np.minimum(best, rng)
         for (tree, lo, hi, h), bound in zip(self._groups, bounds, strict=True):
-            todo = np.flatnonzero(best > bound)
+            todo = np.flatnonzero(cap > bound)
             if not len(todo):
                 continue
-            lists = tree.query_ball_point(p[todo], best[todo] + h + 1e-9)
+            lists = tree.query_ball_point(p[todo], cap[todo] + h + 1e-9)
             counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
             if not counts.sum():
                 continue

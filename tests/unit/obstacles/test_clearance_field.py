@@ -56,6 +56,12 @@ def test_matches_brute_force_on_random_fields(seed, k_nearest):
     # the merged boxes have the same union, so the same clearance
     merged = ClearanceField(d.merged_occupied_boxes_m, k_nearest=k_nearest)
     assert int(np.sum(np.abs(merged.distance_m(pts) - want) > 1e-9)) == 0
+    # with a range: exact within it, inf beyond
+    for max_range in (0.5, 2.0, 6.0):
+        got = field.distance_m(pts, max_range_m=max_range)
+        near = want <= max_range
+        assert int(np.sum(np.abs(got[near] - want[near]) > 1e-9)) == 0
+        assert np.all(np.isinf(got[~near]))
 
 
 def test_inside_is_zero_and_no_boxes_is_inf():

@@ -182,6 +182,23 @@ def test_graph_is_exactly_the_face_adjacency(seed):
         assert w == pytest.approx(want, rel=1e-12)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_unmerged_cubes_are_the_same_space(seed):
+    """merge_cap = 1 keeps the octree's cubes: same union, more cells, same components."""
+    case = field_case(seed)
+    cubes = FreeSpace.build(case.decomp, RADIUS_M, merge_cap=1)
+    assert cubes.n_cells > case.free.n_cells
+    assert np.array_equal(covered_lattice(cubes, case.ref) == 1, case.ref.free)
+    assert covered_lattice(cubes, case.ref).max() <= 1
+    inner = np.all((cubes.lo_m > BOUNDS[0]) & (cubes.hi_m < BOUNDS[1]), axis=1)
+    edge = cubes.hi_keys - cubes.lo_keys
+    assert np.all(np.diff(edge[inner], axis=1) == 0)  # cubes (the bounds clip the others)
+    n1, _ = csgraph.connected_components(cubes.graph, directed=False)
+    n2, _ = csgraph.connected_components(case.free.graph, directed=False)
+    assert n1 == n2
+    assert np.max(case.free.hi_keys - case.free.lo_keys) >= 2  # runs were joined
+
+
 def test_components_are_the_lattice_components():
     """Same connected components as the 6-connected reference, cell for cell."""
     for seed in range(0, N_FIELDS, 5):
