@@ -53,8 +53,10 @@ from obstacles.plan_path import (
 from obstacles.plan_theta import lazy_theta_star
 
 MAX_DOUBLINGS = 12  # of the Dijkstra distance limit in plan()
-INTERCEPT_STEPS = 1200  # time samples of the target over the horizon (at most)
-INTERCEPT_DT_S = 0.05  # finest time sample
+LIMIT_GROWTH = 1.5  # of the intercept search's limit (a regrown search redoes its work)
+INTERCEPT_STEPS = 400  # time samples of the target over the horizon (at most)
+INTERCEPT_DT_S = 0.1  # finest time sample (a feasibility window shorter than a sample
+# can be missed; the time found is then refined by bisection inside its sample)
 REFINE_STEPS = 12  # bisection steps of the intercept time inside one sample
 SNAP_FACTOR = 2.0  # snap start / goal within SNAP_FACTOR * R
 METHODS = ("dijkstra", "theta")
@@ -157,7 +159,8 @@ class PathPlanner:
         """Distances (from the centre of cell ``s``) and predecessors, within ``limit``."""
         if self._cache is not None and self._cache[0] == s and self._cache[1] >= limit:
             return self._cache[2], self._cache[3]
-        dist, pred = csgraph.dijkstra(self.free.graph, directed=False, indices=s,
+        # the graph is symmetric: directed=True skips scipy's conversion to csc
+        dist, pred = csgraph.dijkstra(self.free.graph, directed=True, indices=s,
                                       return_predecessors=True, limit=limit)
         self._cache = (s, limit, dist, pred)
         return dist, pred
@@ -240,15 +243,12 @@ class PathPlanner:
         n = int(min(INTERCEPT_STEPS, max(2, math.ceil(horizon_s / INTERCEPT_DT_S))))
         taus = np.linspace(horizon_s / n, horizon_s, n)
         q = np.array([np.asarray(target_at(t_s + tau), dtype=float) for tau in taus])
-        dist, pred = self._search(s, speed_m_s * horizon_s + 1e-9)
-        expanded = int(np.isfinite(dist).sum())
-        upper = self._upper_bound(q, s, p_s, dist)
         reach = speed_m_s * taus
         lower = np.linalg.norm(q - p_s, axis=1)
-        hit = np.flatnonzero(upper <= reach)
-        if not len(hit):
+        dist, pred, hi = self._first_hit(s, p_s, q, reach, lower)
+        expanded = int(np.isfinite(dist).sum())
+        if hi < 0:
             return self._to_point(q[-1], s, p_s, pred, dist, t_s, expanded, speed_m_s)
-        hi = int(hit[0])
         cand = np.flatnonzero(lower[:hi] <= reach[:hi])
         lo = int(cand[0]) - 1 if len(cand) else hi - 1
 
@@ -277,6 +277,30 @@ class PathPlanner:
         if best is None:  # the shortened path was longer than the bound (cannot happen)
             return self._to_point(q[hi], s, p_s, pred, dist, t_s, expanded, speed_m_s)
         return best
+
+    def _first_hit(self, s: int, p_s: np.ndarray, q: np.ndarray, reach: np.ndarray,
+                   lower: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """The search from cell ``s`` and the first sample whose cell-centre path is
+        within reach (-1: none before the horizon).
+
+        The Dijkstra limit starts at ``LIMIT_GROWTH`` times the Euclidean bound of the
+        earliest possible sample and grows (x ``LIMIT_GROWTH``, or to the first hit's
+        reach) until a hit lies within it or the limit covers ``reach[-1]``: a sample
+        with ``D <= reach <= limit`` always has a finite distance, so the first hit found
+        within the limit is the first hit.
+        """
+        full = float(reach[-1]) + 1e-9
+        ok = np.flatnonzero(lower <= reach)
+        limit = full if not len(ok) else min(full, LIMIT_GROWTH * float(lower[ok[0]])
+                                             + 32.0 * self.free.min_cell_m)
+        while True:
+            dist, pred = self._search(s, limit)
+            hit = np.flatnonzero(self._upper_bound(q, s, p_s, dist) <= reach)
+            if len(hit) and reach[hit[0]] <= limit:
+                return dist, pred, int(hit[0])
+            if limit >= full:
+                return dist, pred, (int(hit[0]) if len(hit) else -1)
+            limit = min(full, float(reach[hit[0]]) if len(hit) else LIMIT_GROWTH * limit)
 
     def _upper_bound(self, q: np.ndarray, s: int, p_s: np.ndarray,
                      dist: np.ndarray) -> np.ndarray:
