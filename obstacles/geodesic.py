@@ -47,11 +47,15 @@ import skfmm
 from obstacles.decomposition import CellDecomposition
 from obstacles.geodesic_lattice import MAX_POINTS, Lattice, blocked_mask, choose_lattice
 
-__all__ = ["MAX_TIMES", "GeodesicField", "geodesic_field", "oracle_obstacles_time"]
+__all__ = ["CACHE_FIELDS", "MAX_TIMES", "GeodesicField", "geodesic_field", "oracle_obstacles_time"]
 
 MAX_TIMES = 10_000_000  # time grid points the oracle evaluates at most (t_max / dt)
-_CHUNK = 2048  # target positions evaluated per batch (stops at the first batch with a hit)
-_BISECTIONS = 60  # halvings of the bracketing step (dt / 2**60: below float resolution)
+_CHUNK_FIRST = 64  # target positions of the first batch; doubling up to _CHUNK
+_CHUNK = 4096  # target positions evaluated per batch at most (stops at the first hit)
+_BISECTIONS = 44  # halvings of the bracketing step (dt / 2**44: ~1e-14 s for dt = 0.05)
+CACHE_FIELDS = 2  # fields kept by geodesic_field (2e7 nodes: 80 MB each)
+_FIELDS: list[tuple[tuple[Any, ...], GeodesicField]] = []  # oldest first
+_FACE_BLOCK = 16  # face nodes per block side in the outside-the-lattice search
 _CORNERS = np.array([[(i >> 2) & 1, (i >> 1) & 1, i & 1] for i in range(8)], dtype=np.int64)
 
 
@@ -127,25 +131,41 @@ class GeodesicField:
             d[i] = self._outside(p[i])
         return np.where(np.isfinite(d), np.maximum(d, euclid), np.inf)
 
-    def _faces(self) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
-        """``(axis, side, nodes_m, D)`` of the lattice's five open faces (not the floor),
-        reached nodes only; built once."""
-        if not self._cache:
+    def _faces(self) -> list[tuple[int, int, dict[str, np.ndarray]]]:
+        """``(axis, side, blocks)`` of the lattice's five open faces (not the floor), each
+        cut into blocks of ``_FACE_BLOCK**2`` nodes (padded with inf): node points and
+        distances, and per block its least distance, that node and its rectangle (for
+        :meth:`_outside`'s pruning). Built once."""
+        if "faces" not in self._cache:
             lat = self.lattice
             ax = lat.axes_m()
+            B = _FACE_BLOCK
             faces = []
             for a in range(3):
                 for side in (0, 1):
                     if a == 2 and side == 0:
                         continue  # the floor: nothing comes from under the ground
-                    sl: list[Any] = [slice(None)] * 3
-                    sl[a] = 0 if side == 0 else lat.shape[a] - 1
-                    vals = self.nodes_m[tuple(sl)].astype(float).ravel()
-                    grids = np.meshgrid(*[ax[b] if b != a else ax[a][sl[a]:sl[a] + 1]
-                                          for b in range(3)], indexing="ij")
-                    pts = np.stack([g.ravel() for g in grids], axis=1)
-                    ok = np.isfinite(vals)
-                    faces.append((a, side, pts[ok], vals[ok]))
+                    i_a = 0 if side == 0 else lat.shape[a] - 1
+                    b1, b2 = [b for b in range(3) if b != a]
+                    vals = np.take(self.nodes_m, i_a, axis=a).astype(float)  # (n1, n2)
+                    n1, n2 = vals.shape
+                    m1, m2 = -(-n1 // B) * B, -(-n2 // B) * B
+                    pad = np.full((m1, m2), np.inf)
+                    pad[:n1, :n2] = vals
+                    g1 = lat.origin_m[b1] + np.arange(m1) * lat.spacing_m
+                    g2 = lat.origin_m[b2] + np.arange(m2) * lat.spacing_m
+                    pts = np.empty((m1, m2, 3))
+                    pts[..., a] = ax[a][i_a]
+                    pts[..., b1] = g1[:, None]
+                    pts[..., b2] = g2[None, :]
+                    vb = pad.reshape(m1 // B, B, m2 // B, B).swapaxes(1, 2).reshape(-1, B * B)
+                    pb = (pts.reshape(m1 // B, B, m2 // B, B, 3).swapaxes(1, 2)
+                          .reshape(-1, B * B, 3))
+                    arg = np.argmin(vb, axis=1)
+                    rows = np.arange(len(vb))
+                    faces.append((a, side, {
+                        "pts": pb, "vals": vb, "dmin": vb[rows, arg], "rep": pb[rows, arg],
+                        "lo": pb[:, 0], "hi": pb[:, -1]}))
             self._cache["faces"] = faces
         return self._cache["faces"]
 
@@ -153,13 +173,21 @@ class GeodesicField:
         """A point outside the lattice box (the space there is free): the path leaves the
         box last through a face ``p`` is beyond, straight on from a node ``q`` of it, so
         ``min_q D(q) + |p - q|``, less ``sqrt(2) h`` (the exit point may lie between
-        nodes) to stay a lower bound. Cost: one pass over those faces' nodes."""
+        nodes) to stay a lower bound. Exact minimum by block pruning: a block whose
+        least distance plus the distance to its rectangle exceeds some node's value is
+        skipped, so a point costs the blocks of a face plus a few blocks' nodes."""
         lat = self.lattice
         best = math.inf
-        for a, side, pts, vals in self._faces():
+        for a, side, f in self._faces():
             beyond = p[a] > lat.hi_m[a] if side else p[a] < lat.origin_m[a]
-            if beyond and len(vals):
-                best = min(best, float(np.min(vals + np.linalg.norm(pts - p, axis=1))))
+            if not beyond:
+                continue
+            ub = float(np.min(f["dmin"] + np.linalg.norm(f["rep"] - p, axis=1)))
+            gap = np.maximum(np.maximum(f["lo"] - p, p - f["hi"]), 0.0)
+            cand = np.flatnonzero(f["dmin"] + np.linalg.norm(gap, axis=1) <= min(ub, best))
+            if len(cand):
+                tot = f["vals"][cand] + np.linalg.norm(f["pts"][cand] - p, axis=2)
+                best = min(best, float(np.min(tot)))
         return best - math.sqrt(2.0) * lat.spacing_m
 
     def capture_distance_m(self, p_m: Any, capture_radius_m: float) -> np.ndarray:
@@ -170,7 +198,7 @@ class GeodesicField:
         ``y`` is that close to a free node: ``D(y) >= D(node) - h sqrt(3)/2``), and, when
         all those nodes are free and reached (the ball is in free space, so the segment
         ``y -> p`` is free), ``D(p) - R_c``; the larger holds, and ``|p - s| - R_c``
-        below both. Stencil ``(2m + 1)**3`` nodes a point, ``m = ceil(R_c / h) + 2``.
+        below both. Stencil: the nodes within ``R_c + h sqrt(3)`` of the nearest node.
         """
         p = np.atleast_2d(np.asarray(p_m, dtype=float))
         rc = float(capture_radius_m)
@@ -184,6 +212,8 @@ class GeodesicField:
         m = math.ceil(reach / h) + 1
         r1 = np.arange(-m, m + 1)
         offs = np.stack(np.meshgrid(r1, r1, r1, indexing="ij"), -1).reshape(-1, 3)
+        # p is within h sqrt(3)/2 of its nearest node c: only offsets that close to the ball
+        offs = offs[np.linalg.norm(offs, axis=1) * h <= reach + h * math.sqrt(3.0) / 2 + 1e-9]
         c = np.rint((p - lat.origin_m) / h).astype(np.int64)
         idx = c[:, None, :] + offs[None]  # (k, S, 3)
         near = np.linalg.norm(lat.origin_m + idx * h - p[:, None, :], axis=2) <= reach
@@ -209,14 +239,28 @@ def geodesic_field(decomp: CellDecomposition, radius_m: float, start_m: Any,
     """The geodesic distance field from ``start_m`` (module doc: lattice, mask, marching).
 
     ``radius_m``: R, the clearance the centre keeps (body radius + safety margin);
-    ``spacing_m``: lattice spacing (default ``resolution / 2``, rounded down to a
-    spacing the cells align with); ``max_points``: node bound, reached by coarsening
-    (``field.coarsened`` says so). Cost: about 3 us a node for the marching on the
-    benchmark machine plus the distance transform (a tenth of that).
+    ``spacing_m``: lattice spacing (default ``resolution / 2``); ``max_points``: node
+    bound, reached by coarsening (``field.coarsened`` says so). Cost: about 3 us a node
+    for the marching on a loaded 2-core machine (2e7 nodes: one to two minutes), plus
+    the mask. The last :data:`CACHE_FIELDS` fields are kept, keyed by the decomposition
+    object itself and the other arguments (a campaign's runs of one map and one start
+    share one field; the node array is read-only).
     """
-    t0 = time.perf_counter()
     s = np.asarray(start_m, dtype=float).reshape(3)
-    lat = choose_lattice(decomp, float(radius_m), spacing_m, max_points)
+    key = (decomp, float(radius_m), tuple(s.tolist()), spacing_m, int(max_points))
+    for k, cached in _FIELDS:
+        if k[0] is decomp and k[1:] == key[1:]:
+            return cached
+    built = _build_field(decomp, float(radius_m), s, spacing_m, int(max_points))
+    _FIELDS.append((key, built))
+    del _FIELDS[:-CACHE_FIELDS]
+    return built
+
+
+def _build_field(decomp: CellDecomposition, radius_m: float, s: np.ndarray,
+                 spacing_m: float | None, max_points: int) -> GeodesicField:
+    t0 = time.perf_counter()
+    lat = choose_lattice(decomp, radius_m, spacing_m, max_points)
     blocked = blocked_mask(decomp, lat)
     n = np.asarray(lat.shape)
     f = (s - lat.origin_m) / lat.spacing_m
@@ -235,7 +279,8 @@ def geodesic_field(decomp: CellDecomposition, radius_m: float, start_m: Any,
         d = skfmm.distance(np.ma.MaskedArray(phi, blocked), dx=h, order=2)
         nodes = np.ma.filled(d + r0, np.inf).astype(np.float32)
         nodes[blocked] = np.inf
-    return GeodesicField(lat, s, start_free, nodes, time.perf_counter() - t0)
+    nodes.flags.writeable = False
+    return GeodesicField(lat, s.copy(), start_free, nodes, time.perf_counter() - t0)
 
 
 def oracle_obstacles_time(field: GeodesicField, target_at: Callable[[float], np.ndarray],
@@ -250,7 +295,7 @@ def oracle_obstacles_time(field: GeodesicField, target_at: Callable[[float], np.
     ``t_max``), in batches, and the first step where it holds is refined by bisection;
     a crossing that opens and closes again within one ``dt`` is not seen, so ``dt`` is
     the resolution (the simulator's sample time is natural). Bounded: at most
-    :data:`MAX_TIMES` grid points (else ValueError) and 60 bisection steps.
+    :data:`MAX_TIMES` grid points (else ValueError) and 44 bisection steps.
     """
     v, T, dt = float(v_max_m_s), float(t_max_s), float(dt_s)
     if not (v > 0 and dt > 0 and T >= 0 and math.isfinite(T)):
@@ -266,10 +311,12 @@ def oracle_obstacles_time(field: GeodesicField, target_at: Callable[[float], np.
         pts = np.array([np.asarray(target_at(float(t)), dtype=float) for t in ts])
         return field.capture_distance_m(pts, capture_radius_m) - v * ts
 
-    for k0 in range(0, n + 1, _CHUNK):
-        ts = np.minimum(np.arange(k0, min(n + 1, k0 + _CHUNK)) * dt, T)
+    k0, size = 0, _CHUNK_FIRST
+    while k0 <= n:  # batches of growing size: ceil(log2(n / 64)) + n / 4096 at most
+        ts = np.minimum(np.arange(k0, min(n + 1, k0 + size)) * dt, T)
         hit = np.flatnonzero(gap(ts) <= 0.0)
         if not len(hit):
+            k0, size = k0 + size, min(2 * size, _CHUNK)
             continue
         k = k0 + int(hit[0])
         if k == 0:
