@@ -233,8 +233,10 @@ MISSION_FILES = ("paper/example4.yaml", "obstacles/wall_gap.yaml", "obstacles/ci
 N_RANDOM_FIELDS = 20
 
 
-def _fly(mission: Any) -> dict[str, Any]:
-    """One offline engagement with the guard: figures plus guard time per step."""
+def _fly(mission: Any, oracle_obstacles: bool = True) -> dict[str, Any]:
+    """One offline engagement with the guard: figures plus guard time per step;
+    ``oracle_obstacles``: t*_obs too (a geodesic field per map: up to 2e7 lattice points,
+    one to two minutes on a loaded 2-core machine, not part of the guard timing)."""
     import obstacles.avoidance as avoidance
     from companion.navigation.world import occupancy_for
     from companion.sim.offline import simulate
@@ -251,13 +253,18 @@ def _fly(mission: Any) -> dict[str, Any]:
 
     avoidance.guard_step = timed
     try:
-        res = simulate(mission, occupancy=occ, record=False)
+        res = simulate(mission, occupancy=occ, record=False,
+                       oracle_obstacles=oracle_obstacles)
     finally:
         avoidance.guard_step = orig
     run = res.vehicles[0]
     us = np.array(times) * 1e6 if times else np.zeros(1)
+    t_obs = run.oracle_obstacles_time_s  # obstacles.geodesic: the oracle around obstacles
     return {"intercepted": run.intercepted, "time_s": run.time_s,
             "oracle_s": run.oracle_time_s, "t_over_oracle": run.time_over_oracle,
+            "oracle_obstacles_time_s": t_obs,
+            "t_over_oracle_obstacles": (None if run.time_s is None or not t_obs
+                                        else run.time_s / t_obs),
             "collisions": run.collisions, "min_clearance_m": run.min_clearance_m,
             "guard_actions": dict(run.guard_actions), "n_occupied": occ.n_occupied,
             "guard_us_p50": float(np.percentile(us, 50)),
@@ -298,8 +305,13 @@ def mission_figures(report: dict[str, Any]) -> dict[str, Any] | None:
     rows = {}
     for rel in MISSION_FILES:
         rows[rel] = _fly(load_mission(missions / rel))
-    fields = [_fly(_random_field_mission(seed)) for seed in range(N_RANDOM_FIELDS)]
+    # the fields' t*_obs is left out: a 2e7-point field for each of them would add most
+    # of an hour (the mission table has it)
+    fields = [_fly(_random_field_mission(seed), oracle_obstacles=False)
+              for seed in range(N_RANDOM_FIELDS)]
     ratios = [f["t_over_oracle"] for f in fields if f["t_over_oracle"] is not None]
+    ratios_obs = [f["t_over_oracle_obstacles"] for f in fields
+                  if f["t_over_oracle_obstacles"] is not None]
     return {
         "missions": rows,
         "random_fields": {
@@ -308,6 +320,9 @@ def mission_figures(report: dict[str, Any]) -> dict[str, Any] | None:
             "collisions": sum(f["collisions"] for f in fields),
             "min_clearance_m": min(f["min_clearance_m"] for f in fields),
             "t_over_oracle_median": float(np.median(ratios)) if ratios else None,
+            "t_over_oracle_obstacles_median": (float(np.median(ratios_obs)) if ratios_obs
+                                               else None),
+            "t_over_oracle_obstacles_max": max(ratios_obs) if ratios_obs else None,
             "guard_us_p99_max": max(f["guard_us_p99"] for f in fields),
         },
     }
@@ -483,20 +498,26 @@ def render(report: dict[str, Any]) -> str:
     mf = report.get("mission_figures")
     if mf:
         lines.append("Offline simulator with the guard (fcl_octree map). t* is the oracle "
-                     "without obstacles; clearance is body surface to the nearest occupied "
+                     "without obstacles, t*_obs the oracle around them (geodesic distance "
+                     "over free space, `oracle_obstacles_time_s`, docs/spec/cli.md); "
+                     "clearance is body surface to the nearest occupied "
                      "cell (the safety margin is what the guard keeps).")
         lines.append("")
-        lines.append("| mission | cells | intercepted | time (s) | t / t* | collisions | "
+        lines.append("| mission | cells | intercepted | time (s) | t / t* | t*_obs (s) | "
+                     "t / t*_obs | collisions | "
                      "min clearance (m) | guard steps (avoid / brake / trapped) | "
                      "guard p50 / p99 (us) |")
-        lines.append("|---|---|---|---|---|---|---|---|---|")
+        lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
         for name, r in mf["missions"].items():
             ga = r["guard_actions"]
             ratio = r["t_over_oracle"]
+            t_obs, ratio_obs = r.get("oracle_obstacles_time_s"), r.get("t_over_oracle_obstacles")
             lines.append(
                 f"| {name} | {r['n_occupied']} | {'yes' if r['intercepted'] else 'no'} | "
                 f"{r['time_s'] if r['time_s'] is None else round(r['time_s'], 2)} | "
                 f"{'-' if ratio is None else round(ratio, 3)} | "
+                f"{'-' if t_obs is None else round(t_obs, 2)} | "
+                f"{'-' if ratio_obs is None else round(ratio_obs, 3)} | "
                 f"{r['collisions']} | {r['min_clearance_m']:.3f} | "
                 f"{ga.get('avoid', 0)} / {ga.get('brake', 0)} / {ga.get('trapped', 0)} | "
                 f"{r['guard_us_p50']:.0f} / {r['guard_us_p99']:.0f} |")
@@ -505,7 +526,9 @@ def render(report: dict[str, Any]) -> str:
         lines.append(f"Random sphere fields ({rf['n']}, 3-8 spheres of 2-9 m between vehicle "
                      f"and target): intercept rate {rf['intercept_rate']:.0%}, collisions "
                      f"{rf['collisions']}, minimum clearance {rf['min_clearance_m']:.3f} m, "
-                     f"median t / t* {rf['t_over_oracle_median']:.3f}, worst guard p99 "
+                     f"median t / t* {rf['t_over_oracle_median']:.3f}, t / t*_obs median "
+                     f"{_f(rf.get('t_over_oracle_obstacles_median'), '.3f')} and worst "
+                     f"{_f(rf.get('t_over_oracle_obstacles_max'), '.3f')}, worst guard p99 "
                      f"{rf['guard_us_p99_max']:.0f} us.")
     else:
         lines.append("Not measured yet: `mission_figures()` in "

@@ -32,12 +32,21 @@ class VehicleOutcome:
     miss_distance_m: float
     oracle_time_s: float | None
     collisions: int
+    # the obstacle-aware oracle t*_obs (obstacles.geodesic; None without obstacles or
+    # when the target is not reachable in time), as the simulator reports it
+    oracle_obstacles_time_s: float | None = None
 
     @property
     def time_over_oracle(self) -> float | None:
         if self.time_s is None or not self.oracle_time_s:
             return None
         return self.time_s / self.oracle_time_s
+
+    @property
+    def time_over_oracle_obstacles(self) -> float | None:
+        if self.time_s is None or not self.oracle_obstacles_time_s:
+            return None
+        return self.time_s / self.oracle_obstacles_time_s
 
 
 RunOutcomes = tuple[VehicleOutcome, ...]  # one run: every vehicle's outcome
@@ -52,10 +61,13 @@ def with_seed(mission: Mission, seed: int) -> Mission:
 def fly(mission: Mission, seed: int,
         occupancy: OccupancyMap | None = None) -> tuple[VehicleOutcome, ...]:
     """One run: the offline simulator on ``mission`` with measurement seed ``seed``."""
-    res = simulate(with_seed(mission, seed), record=False, occupancy=occupancy)
+    # t*_obs too: its geodesic field is kept per map object and start
+    # (obstacles.geodesic.geodesic_field), so a worker's seeds of one point share it
+    res = simulate(with_seed(mission, seed), record=False, occupancy=occupancy,
+                   oracle_obstacles=True)
     return tuple(
         VehicleOutcome(v.name, bool(v.intercepted), v.time_s, float(v.miss_distance_m),
-                       v.oracle_time_s, int(v.collisions))
+                       v.oracle_time_s, int(v.collisions), v.oracle_obstacles_time_s)
         for v in res.vehicles)
 
 
@@ -67,15 +79,20 @@ def _q(values: Sequence[float], q: float) -> float | None:
 
 def summarize(outcomes: Iterable[VehicleOutcome]) -> dict[str, Any]:
     """The campaign figures over ``outcomes`` (pooled over whatever is given):
-    intercept rate; intercept time p50 / p90 / max and time / oracle p50 / p90 over
-    the intercepted runs (null if none); miss distance p50 / p90 over all; collisions
-    summed. Percentiles are numpy's default (linear interpolation)."""
+    intercept rate; intercept time p50 / p90 / max, time / oracle and time / obstacle
+    oracle p50 / p90 over the intercepted runs that have one (null if none); miss
+    distance p50 / p90 over all; collisions summed. ``time_over_oracle_obstacles`` is
+    there only when some outcome has an obstacle oracle time (a mission with
+    obstacles): obstacle-free summaries keep their keys. Percentiles are numpy's
+    default (linear interpolation)."""
     items = list(outcomes)
     times = [o.time_s for o in items if o.intercepted and o.time_s is not None]
     ratios = [r for o in items if o.intercepted and (r := o.time_over_oracle) is not None]
+    ratios_obs = [r for o in items
+                  if o.intercepted and (r := o.time_over_oracle_obstacles) is not None]
     misses = [o.miss_distance_m for o in items if math.isfinite(o.miss_distance_m)]
     n = len(items)
-    return {
+    out: dict[str, Any] = {
         "intercept_rate": round(sum(o.intercepted for o in items) / n, 6) if n else 0.0,
         "time_s": {"p50": _q(times, 50), "p90": _q(times, 90),
                    "max": round(max(times), 6) if times else None},
@@ -83,6 +100,10 @@ def summarize(outcomes: Iterable[VehicleOutcome]) -> dict[str, Any]:
         "miss_distance_m": {"p50": _q(misses, 50), "p90": _q(misses, 90)},
         "collisions": int(sum(o.collisions for o in items)),
     }
+    if any(o.oracle_obstacles_time_s is not None for o in items):
+        out["time_over_oracle_obstacles"] = {"p50": _q(ratios_obs, 50),
+                                             "p90": _q(ratios_obs, 90)}
+    return out
 
 
 def outcome_json(o: VehicleOutcome) -> dict[str, Any]:
@@ -91,5 +112,7 @@ def outcome_json(o: VehicleOutcome) -> dict[str, Any]:
         "time_s": None if o.time_s is None else round(o.time_s, 6),
         "miss_distance_m": round(o.miss_distance_m, 6),
         "oracle_time_s": None if o.oracle_time_s is None else round(o.oracle_time_s, 6),
+        "oracle_obstacles_time_s": None if o.oracle_obstacles_time_s is None
+        else round(o.oracle_obstacles_time_s, 6),
         "collisions": o.collisions,
     }

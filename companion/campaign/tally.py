@@ -3,9 +3,10 @@
 Every (grid point, vehicle) has one :class:`Tally`. What is exact whatever the campaign's
 size is counted as it arrives: the runs, the intercepts (so the intercept rate), the
 collisions, the largest intercept time. The percentiles (intercept time, time over the
-oracle, miss distance; numpy's default linear interpolation, as
-:func:`companion.campaign.outcome.summarize`) need the values themselves: they are kept
-as float64 arrays (8 bytes a value, three values per vehicle and run at most).
+oracle and over the obstacle-aware oracle, miss distance; numpy's default linear
+interpolation, as :func:`companion.campaign.outcome.summarize`) need the values
+themselves: they are kept as float64 arrays (8 bytes a value, four values per vehicle
+and run at most).
 
 * Up to :data:`VALUES_MAX` vehicle-runs in the whole campaign (``runs`` x grid points x
   vehicles), every value is kept: the percentiles are exact, the same numbers as
@@ -18,7 +19,7 @@ as float64 arrays (8 bytes a value, three values per vehicle and run at most).
   from. The summary says so (``"percentile_sample": {"every": k, "runs": n}``).
 
 So the values held never exceed ``VALUES_MAX`` plus one run per (point, vehicle): about
-24 MB at most, plus as much again while a pooled percentile is computed.
+32 MB at most, plus as much again while a pooled percentile is computed.
 """
 
 from __future__ import annotations
@@ -56,9 +57,11 @@ class Tally:
     intercepted: int = 0
     collisions: int = 0
     time_max: float | None = None  # over the intercepted runs with a time
+    obstacle_oracles: int = 0  # runs with an obstacle oracle time (t*_obs not None)
     sampled: int = 0  # runs whose values are kept
     times: array = field(default_factory=lambda: array("d"))  # intercepted, with a time
     ratios: array = field(default_factory=lambda: array("d"))  # time / oracle, same runs
+    ratios_obs: array = field(default_factory=lambda: array("d"))  # time / t*_obs, same
     misses: array = field(default_factory=lambda: array("d"))  # finite miss distances
 
     def add(self, o: VehicleOutcome, count: int = 1, keep: int = 1) -> None:
@@ -66,6 +69,7 @@ class Tally:
         for every run) and keep its values ``keep`` times (the sampled ones of them)."""
         self.runs += count
         self.collisions += o.collisions * count
+        self.obstacle_oracles += count * (o.oracle_obstacles_time_s is not None)
         if o.intercepted:
             self.intercepted += count
             if o.time_s is not None:
@@ -79,6 +83,9 @@ class Tally:
         ratio = o.time_over_oracle
         if o.intercepted and ratio is not None:
             self.ratios.extend([ratio] * keep)
+        ratio_obs = o.time_over_oracle_obstacles
+        if o.intercepted and ratio_obs is not None:
+            self.ratios_obs.extend([ratio_obs] * keep)
         if math.isfinite(o.miss_distance_m):
             self.misses.extend([o.miss_distance_m] * keep)
 
@@ -102,8 +109,9 @@ def summarize_tallies(tallies: Sequence[Tally]) -> dict[str, Any]:
     percentiles while every value is kept)."""
     n = sum(t.runs for t in tallies)
     maxima = [t.time_max for t in tallies if t.time_max is not None]
-    times, ratios, misses = (_joined(tallies, k) for k in ("times", "ratios", "misses"))
-    return {
+    times, ratios, ratios_obs, misses = (
+        _joined(tallies, k) for k in ("times", "ratios", "ratios_obs", "misses"))
+    out: dict[str, Any] = {
         "intercept_rate": round(sum(t.intercepted for t in tallies) / n, 6) if n else 0.0,
         "time_s": {"p50": _q(times, 50), "p90": _q(times, 90),
                    "max": round(max(maxima), 6) if maxima else None},
@@ -111,3 +119,7 @@ def summarize_tallies(tallies: Sequence[Tally]) -> dict[str, Any]:
         "miss_distance_m": {"p50": _q(misses, 50), "p90": _q(misses, 90)},
         "collisions": int(sum(t.collisions for t in tallies)),
     }
+    if any(t.obstacle_oracles for t in tallies):  # as summarize: only with obstacles
+        out["time_over_oracle_obstacles"] = {"p50": _q(ratios_obs, 50),
+                                             "p90": _q(ratios_obs, 90)}
+    return out

@@ -157,7 +157,8 @@ def _load(args: argparse.Namespace) -> Mission:
 def _run(mission: Mission, law: str | None,
          occupancy: OccupancyMap | None = None) -> SimulationResult:
     try:
-        return simulate(mission, law=law, occupancy=occupancy)
+        # oracle_obstacles: t*_obs beside t* (docs/spec/cli.md); a field per map and start
+        return simulate(mission, law=law, occupancy=occupancy, oracle_obstacles=True)
     except MissionInputError as exc:
         raise BadInput([f"{mission.source or mission.name}: {exc}"]) from None
 
@@ -177,15 +178,17 @@ def _fmt(x: float | None, spec: str = ".2f") -> str:
 
 def _table(rows: list[tuple[str, SimulationResult]], out: TextIO) -> None:
     header = f"{'law':<13} {'vehicle':<10} {'intercepted':<11} {'time_s':>9} " \
-             f"{'miss_m':>8} {'oracle_s':>9} {'t/oracle':>8}"
+             f"{'miss_m':>8} {'oracle_s':>9} {'t/oracle':>8} {'t/t*obs':>8}"
     print(header, file=out)
     print("-" * len(header), file=out)
     for label, res in rows:
         for v in res.vehicles:
             ratio = v.time_over_oracle
+            t_obs = v.oracle_obstacles_time_s  # obstacles.geodesic; None without obstacles
+            ratio_obs = (None if v.time_s is None or not t_obs else v.time_s / t_obs)
             print(f"{label:<13} {v.name:<10} {'yes' if v.intercepted else 'no':<11} "
                   f"{_fmt(v.time_s):>9} {v.miss_distance_m:>8.3f} {_fmt(v.oracle_time_s):>9} "
-                  f"{_fmt(ratio, '.3f'):>8}", file=out)
+                  f"{_fmt(ratio, '.3f'):>8} {_fmt(ratio_obs, '.3f'):>8}", file=out)
 
 
 def _write_plot(results: dict[str, SimulationResult], path: Path, title: str,

@@ -9,14 +9,20 @@ obstacle the marched distance lies between the shortest path at clearance R - h 
 from __future__ import annotations
 
 import itertools
+import json
 import math
 
+import jsonschema
 import numpy as np
 import pytest
 from helpers.obstacle_scenes import SCENE, SCENE_BOUNDS, SCENE_RES
+from helpers.paths import SCHEMAS
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from companion.campaign.outcome import VehicleOutcome, outcome_json, summarize
+from companion.campaign.tally import Tally, summarize_tallies
+from companion.cli.main import main
 from guidance.oracle import oracle_time_piecewise
 from obstacles.decomposition import decompose
 from obstacles.geodesic import geodesic_field, oracle_obstacles_time
@@ -243,3 +249,90 @@ def test_blocked_start_and_coarsening():
     assert small.summary()["coarsened"] is True
     with pytest.raises(ValueError, match="spacing"):
         geodesic_field(decomp, R, START, spacing_m=0.0)
+
+
+def test_fields_are_cached_per_decomposition_and_start(open_field):
+    decomp = decompose([], 1.0, bounds_m=OPEN_BOUNDS)
+    a = geodesic_field(decomp, R, [5.0, 5.0, 10.0], spacing_m=1.0)
+    assert geodesic_field(decomp, R, [5.0, 5.0, 10.0], spacing_m=1.0) is a
+    assert geodesic_field(decomp, R, [6.0, 5.0, 10.0], spacing_m=1.0) is not a
+    other = decompose([], 1.0, bounds_m=OPEN_BOUNDS)  # equal content, another object
+    assert geodesic_field(other, R, [5.0, 5.0, 10.0], spacing_m=1.0) is not a
+    assert not a.nodes_m.flags.writeable
+
+
+# A wall across the line of sight, its gap y = 7..14 (occupied cells) beside it: the
+# shortest way is about 3.5 m longer than the straight line, a small map (fast field).
+SMALL_WALL = """\
+name: small_wall
+sample_time: 0.05
+max_time: 30
+capture_radius: 1.0
+vehicles:
+  - name: chaser
+    position: [0, 0, 10]
+    speed: 12
+    radius: 0.5
+    limits: {v_min: 0.5, v_max: 12, M1: 1.0, M2: 1.2}
+    guidance: {law: parallel}
+target: {position: [45, 0, 10], speed: 2, flight_path_angle: "0", heading: "0"}
+obstacles:
+  - box: {center: [20.5, -9.25, 10], size: [1.5, 30.5, 21]}
+  - box: {center: [20.5, 19.75, 10], size: [1.5, 10.5, 21]}
+map: {resolution: 1.0, bounds: [[-5, -25, 0], [60, 25, 20]], safety_margin: 1.0,
+      detection_range: 30}
+"""
+
+
+def _schema(name: str) -> jsonschema.Draft202012Validator:
+    return jsonschema.Draft202012Validator(json.loads((SCHEMAS / name).read_text()))
+
+
+def test_campaign_figures_pool_time_over_the_obstacle_oracle():
+    outs = [VehicleOutcome("v", True, t, 0.5, 10.0, 0, t_obs) for t, t_obs in
+            ((12.0, 11.0), (13.0, 11.5), (14.0, None))]
+    outs.append(VehicleOutcome("v", False, None, 3.0, 10.0, 0, 11.0))  # not intercepted
+    want = [12.0 / 11.0, 13.0 / 11.5]
+    s = summarize(outs)
+    assert s["time_over_oracle_obstacles"] == {
+        "p50": round(float(np.percentile(want, 50)), 6),
+        "p90": round(float(np.percentile(want, 90)), 6)}
+    tally = Tally()
+    for o in outs:
+        tally.add(o)
+    assert summarize_tallies([tally]) == s
+    assert outcome_json(outs[0])["oracle_obstacles_time_s"] == 11.0
+    assert outcome_json(outs[2])["oracle_obstacles_time_s"] is None
+    # without obstacles (no t*_obs anywhere) the figures keep their keys of before
+    plain = [VehicleOutcome("v", True, 12.0, 0.5, 10.0, 0)]
+    assert "time_over_oracle_obstacles" not in summarize(plain)
+    bare = Tally()
+    bare.add(plain[0])
+    assert summarize_tallies([bare]) == summarize(plain)
+    # with one but no intercept: the key is there, its figures null
+    missed = [VehicleOutcome("v", False, None, 3.0, 10.0, 0, 11.0)]
+    assert summarize(missed)["time_over_oracle_obstacles"] == {"p50": None, "p90": None}
+
+
+def test_simulate_compare_and_campaign_report_the_obstacle_oracle(tmp_path, capsys):
+    path = tmp_path / "small_wall.yaml"
+    path.write_text(SMALL_WALL)
+    assert main(["simulate", str(path), "--json"]) == 0
+    sim = json.loads(capsys.readouterr().out)
+    _schema("simulate.schema.json").validate(sim)
+    v = sim["vehicles"][0]
+    assert v["oracle_obstacles_time_s"] > v["oracle_time_s"] + 2.0 / 12.0  # the detour
+    assert v["intercepted"] and v["time_s"] >= v["oracle_obstacles_time_s"]
+    assert main(["compare", str(path), "--laws", "parallel"]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert table[0].split()[-2:] == ["t/oracle", "t/t*obs"]
+    ratio = float(table[2].split()[-1])
+    assert ratio == pytest.approx(v["time_s"] / v["oracle_obstacles_time_s"], abs=1e-3)
+    assert main(["campaign", str(path), "--runs", "2", "--workers", "1", "--json",
+                 "--no-progress", "--per-run"]) == 0
+    camp = json.loads(capsys.readouterr().out)
+    _schema("campaign.schema.json").validate(camp)
+    assert camp["time_over_oracle_obstacles"]["p50"] >= 1.0
+    runs = camp["per_run"]
+    assert all(r["vehicles"][0]["oracle_obstacles_time_s"] == v["oracle_obstacles_time_s"]
+               for r in runs)
