@@ -33,17 +33,20 @@ from obstacles.planner import Plan, PlanStatus, segment_free
 __all__ = [
     "BACK_TO_PARALLEL_RATIO",
     "LOOKAHEAD_HALVINGS",
+    "PATH_SPEED_HALVINGS",
     "STALE_PERIODS",
     "ModeChoice",
     "NavMode",
     "PlanningRule",
     "choose_mode",
+    "path_speed_scale",
     "segment_goal",
 ]
 
 STALE_PERIODS = 3.0  # a plan older than this many re-planning periods is not followed
 BACK_TO_PARALLEL_RATIO = 1.05  # from PATH: the plan's rest within 5 % of the straight line
 LOOKAHEAD_HALVINGS = 3  # of the look-ahead distance while its chord is not free (cost bound)
+PATH_SPEED_HALVINGS = 2  # of the path-following speed while the guard's ray is not free
 
 
 class NavMode(StrEnum):
@@ -143,3 +146,26 @@ def _follow(plan: Plan, p: np.ndarray, rule: PlanningRule, occupancy: OccupancyM
     if not (n > 1e-9 and math.isfinite(n)):
         return ModeChoice(NavMode.PATH, None, None, free)
     return ModeChoice(NavMode.PATH, abs(speed_m_s) * d / n, look, free)
+
+
+def path_speed_scale(occupancy: OccupancyMap, radius_m: float, p_V: np.ndarray,
+                     v_cmd: np.ndarray, reach_s: float, range_m: float) -> float:
+    """The factor (1, 1/2 or 1/4) path following's speed is cut by in clutter: the
+    largest for which the ray ``reach_s`` of flight along ``v_cmd`` (capped at
+    ``range_m``, the detection range) is free. ``reach_s`` is the guard's own (step +
+    stop time + the time to turn away, :meth:`obstacles.avoidance.Guard.ahead_s`), so
+    a command on a plan that turns just beyond its look-ahead point is not refused by
+    the guard for a trunk it would never reach; at most ``PATH_SPEED_HALVINGS`` + 1
+    checks of the guard's query."""
+    p = np.asarray(p_V, dtype=float)
+    v = np.asarray(v_cmd, dtype=float)
+    speed = float(np.linalg.norm(v))
+    if not speed > 0.0:
+        return 1.0
+    scale = 1.0
+    for _ in range(PATH_SPEED_HALVINGS):
+        length = min(scale * speed * reach_s, range_m)
+        if segment_free(occupancy, p, p + v * (length / speed), radius_m):
+            return scale
+        scale *= 0.5
+    return scale

@@ -5,11 +5,11 @@ the vehicle's centre (:class:`~obstacles.free_space.FreeSpace` of the mission's
 decomposition, radius ``R`` = body radius + ``map.safety_margin``, cells down to
 ``map.planner.min_cell``) and plans to where the target can be met:
 :meth:`~obstacles.planner.PathPlanner.plan_intercept` with the target's track predicted
-from the current estimate (:func:`estimation.target_estimate.predict`, constant
-acceleration), over ``map.planner.horizon`` seconds. It re-plans ``replan_hz`` times per
-second of engagement time, and at once when the vehicle is farther than
-``2 R + speed * lookahead_s`` from the plan's path (pushed off by the guard, or the plan
-was made from elsewhere): docs/spec/guidance-math.md §14.
+from the current estimate (:func:`predicted_track`: constant acceleration for
+:data:`ACCEL_HORIZON_S`, then constant velocity), over ``map.planner.horizon`` seconds.
+It re-plans ``replan_hz`` times per second of engagement time, and at once when the
+vehicle is farther than ``2 R + speed * lookahead_s`` from the plan's path (pushed off
+by the guard, or the plan was made from elsewhere): docs/spec/guidance-math.md §14.
 
 Synchronous and deterministic: the offline simulator calls :meth:`Replanner.replan` in
 its loop; the daemon will call it from a worker thread. Its only mutable state is the
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,12 +36,20 @@ from obstacles.occupancy import OccupancyMap
 from obstacles.planner import PathPlanner, Plan, segment_free
 
 __all__ = [
+    "ACCEL_HORIZON_S",
     "FreeSpaceCache",
     "Replanner",
     "distance_to_path_m",
     "planning_rule",
+    "predicted_track",
     "replanner_for",
 ]
+
+
+# the estimate's acceleration is extrapolated this long, then its velocity held: constant
+# acceleration over the planner's horizon (a minute) puts a turning target hundreds of
+# metres off, through buildings (urban_canyon: 0.6 m/s^2 centripetal, 110 m in 20 s)
+ACCEL_HORIZON_S = 2.0
 
 
 def planning_rule(mission: Mission) -> PlanningRule | None:
@@ -61,6 +70,27 @@ def distance_to_path_m(waypoints_m: np.ndarray, p_m: np.ndarray) -> float:
         t = np.where(ll > 0, np.einsum("ij,ij->i", p - a, seg) / ll, 0.0)
     q = a + np.clip(t, 0.0, 1.0)[:, None] * seg
     return float(np.min(np.linalg.norm(q - p, axis=1)))
+
+
+def predicted_track(estimate: TargetEstimate, lo_m: np.ndarray,
+                    hi_m: np.ndarray) -> Callable[[float], np.ndarray]:
+    """The target's position at engagement time ``t`` as the planner sees it:
+    :func:`estimation.target_estimate.predict` (constant acceleration) up to
+    :data:`ACCEL_HORIZON_S` past the estimate, then the velocity reached held, clamped
+    into the box ``lo_m``..``hi_m`` (written out: the planner samples it up to 1200 times
+    a plan)."""
+    t0, p0, v0, a0 = estimate.t_s, estimate.p_m, estimate.v_m_s, estimate.a_m_s2
+    ta = ACCEL_HORIZON_S
+
+    def target_at(t: float) -> np.ndarray:
+        dt = t - t0
+        if dt <= ta:
+            p = p0 + dt * v0 + (0.5 * dt * dt) * a0
+        else:
+            p = p0 + dt * v0 + (ta * (dt - 0.5 * ta)) * a0
+        return np.minimum(np.maximum(p, lo_m), hi_m)
+
+    return target_at
 
 
 class FreeSpaceCache:
@@ -149,15 +179,7 @@ class Replanner:
         space ends there, the map is blank beyond (the guard's open faces), so a target
         that leaves the map is planned to where it leaves it, and parallel navigation
         takes over once the segment to that point is clear."""
-        lo, hi = self._box
-        t0, p0, v0, a0 = estimate.t_s, estimate.p_m, estimate.v_m_s, estimate.a_m_s2
-
-        def target_at(t: float) -> np.ndarray:
-            # predict(estimate, t).p_m (constant acceleration), without building a
-            # TargetEstimate per call: the planner samples up to 1200 times per plan
-            dt = t - t0
-            return np.minimum(np.maximum(p0 + dt * v0 + (0.5 * dt * dt) * a0, lo), hi)
-
+        target_at = predicted_track(estimate, *self._box)
         plan = self.planner.plan_intercept(np.asarray(p_V, dtype=float), self.speed_m_s,
                                            target_at, t_s, self.spec.horizon_s)
         self.plan = plan

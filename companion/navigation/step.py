@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.mission.model import GuidanceSpec, VehicleSpec
-from companion.navigation.path_mode import NavMode, PlanningRule, choose_mode
+from companion.navigation.path_mode import NavMode, PlanningRule, choose_mode, path_speed_scale
 from estimation.los_covariance import los_covariance_from_parts
 from estimation.target_estimate import TargetEstimate
 from guidance.arrival import ArrivalEntry
@@ -180,6 +180,12 @@ def nav_step(
         mode = choice.mode
         v_cmd = v_cmd if choice.v_cmd is None else choice.v_cmd
         toward = toward if choice.toward_m is None else choice.toward_m
+        if mode == NavMode.PATH and choice.v_cmd is not None:
+            g = params.guard
+            reach = params.Ts + g.stop_time_s(extra_stop_s) + g.ahead_s(params.limits,
+                                                                        extra_stop_s)
+            v_cmd = v_cmd * path_speed_scale(g.map, g.config.radius_m, p_V, v_cmd, reach,
+                                             g.config.detection_range_m)
     new_flight, flags = apply_limits(flight, v_cmd, params.limits, params.Ts)
     guard_action = GuardAction.NONE
     if params.guard is not None:

@@ -121,11 +121,12 @@ def test_the_guard_still_refuses_a_colliding_path_command() -> None:
     """A plan straight through the wall (a bad plan): the PATH command is turned away by
     the guard, the last stage, and the step sent is free by brute force."""
     bad = _plan([[0, 0, 30], [60, 0, 30]])
-    p = np.array([25.5, 0.0, 30.0])  # the occupied cells start at x = 28 (closed sets)
+    p = np.array([26.4, 0.0, 30.0])  # the occupied cells start at x = 28 (closed sets)
     s = nav_step(0, 0.0, p, FLIGHT, _target([60.0, 0.0, 30.0]), _params(), plan=bad,
                  prev_mode=NavMode.PATH)
     assert s.nav_mode == NavMode.PATH
-    assert s.v_cmd[0] == pytest.approx(SPEED)  # the command goes at the wall
+    # the command goes at the wall (cut to a quarter of the speed by the clutter rule)
+    assert s.v_cmd[0] == pytest.approx(SPEED / 4) and abs(s.v_cmd[1]) < 1e-9
     assert not _sent_is_free(p, s.v_cmd)
     assert s.guard_action in (GuardAction.AVOID, GuardAction.BRAKE)
     assert _sent_is_free(p, s.v_setpoint)
@@ -155,3 +156,21 @@ def test_without_a_planner_the_step_is_todays() -> None:
     assert a.nav_mode == b.nav_mode == NavMode.PARALLEL
     assert a.plan is None and a.plan_status is None
     np.testing.assert_array_equal(a.v_setpoint, b.v_setpoint)
+
+
+def test_path_following_slows_where_the_guards_ray_is_blocked() -> None:
+    """With turn rates bounded the guard wants the ray of a quarter turn ahead free
+    (obstacles/avoidance.py ``ahead_s``); a PATH command whose ray meets the wall
+    beyond the look-ahead point is halved until it does not (here once: 12 m/s for
+    0.1 + pi/2 s reaches the wall, 6 m/s does not)."""
+    limits = RateLimits(v_min_m_s=0.5, v_max_m_s=SPEED, M1_rad_s=1.0, M2_rad_s=1.0)
+    params = NavParams(law=build_law(GuidanceSpec()), limits=limits, speed_m_s=SPEED,
+                       Ts=TS, guard=Guard(WALL, GuardConfig(radius_m=R,
+                                                            detection_range_m=30.0)),
+                       planning=RULE)
+    plan = _plan([[10, 0, 30], [24, 0, 30], [24, 30, 30], [60, 30, 30]])
+    p = np.array([10.0, 0.0, 30.0])
+    s = nav_step(0, 0.0, p, FLIGHT, _target([60.0, 0.0, 30.0]), params, plan=plan)
+    assert s.nav_mode == NavMode.PATH
+    np.testing.assert_allclose(s.v_cmd, [SPEED / 2, 0.0, 0.0], atol=1e-9)
+    assert s.guard_action == GuardAction.CLEAR  # the slower command is taken as it is
