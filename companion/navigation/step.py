@@ -142,6 +142,29 @@ def arrival_entry(k: int, t_s: float, p_V: np.ndarray, flight: FlightState,
                         min(params.limits.v_min_m_s, v_max), v_max)
 
 
+def _mode_command(params: NavParams, p_V: np.ndarray, target: TargetEstimate,
+                  plan: Plan | None, prev_mode: NavMode, t_s: float, speed_m_s: float,
+                  extra_stop_s: float, law_cmd: np.ndarray,
+                  ) -> tuple[np.ndarray, np.ndarray, NavMode]:
+    """(command, point the guard ranks toward, mode) of this step: the law's command
+    toward the target without a planning rule, else
+    :func:`~companion.navigation.path_mode.choose_mode`'s, a PATH command slowed by
+    :func:`~companion.navigation.path_mode.path_speed_scale` over the guard's reach."""
+    g = params.guard
+    if params.planning is None or g is None:
+        return law_cmd, target.p_m, NavMode.PARALLEL
+    choice = choose_mode(params.planning, g.map, g.config.radius_m, p_V, target.p_m, plan,
+                         prev_mode, t_s, speed_m_s)
+    v_cmd = law_cmd if choice.v_cmd is None else choice.v_cmd
+    toward = target.p_m if choice.toward_m is None else choice.toward_m
+    if choice.mode == NavMode.PATH and choice.v_cmd is not None:
+        reach = params.Ts + g.stop_time_s(extra_stop_s) + g.ahead_s(params.limits,
+                                                                    extra_stop_s)
+        v_cmd = v_cmd * path_speed_scale(g.map, g.config.radius_m, p_V, v_cmd, reach,
+                                         g.config.detection_range_m)
+    return v_cmd, toward, choice.mode
+
+
 def nav_step(
     k: int,
     t_s: float,
@@ -173,19 +196,8 @@ def nav_step(
     v_V = flight.velocity
     eng = engagement(k, t_s, p_V, flight, target, params, speed_m_s)
     cmd = params.law.command(eng)
-    v_cmd, toward, mode = cmd.v_cmd, target.p_m, NavMode.PARALLEL
-    if params.planning is not None and params.guard is not None:
-        choice = choose_mode(params.planning, params.guard.map, params.guard.config.radius_m,
-                             p_V, target.p_m, plan, prev_mode, t_s, eng.speed_m_s)
-        mode = choice.mode
-        v_cmd = v_cmd if choice.v_cmd is None else choice.v_cmd
-        toward = toward if choice.toward_m is None else choice.toward_m
-        if mode == NavMode.PATH and choice.v_cmd is not None:
-            g = params.guard
-            reach = params.Ts + g.stop_time_s(extra_stop_s) + g.ahead_s(params.limits,
-                                                                        extra_stop_s)
-            v_cmd = v_cmd * path_speed_scale(g.map, g.config.radius_m, p_V, v_cmd, reach,
-                                             g.config.detection_range_m)
+    v_cmd, toward, mode = _mode_command(params, p_V, target, plan, prev_mode, t_s,
+                                        eng.speed_m_s, extra_stop_s, cmd.v_cmd)
     new_flight, flags = apply_limits(flight, v_cmd, params.limits, params.Ts)
     guard_action = GuardAction.NONE
     if params.guard is not None:
