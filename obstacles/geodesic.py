@@ -13,18 +13,24 @@ How ``D`` is computed (:func:`geodesic_field`):
 1. a uniform lattice over the workspace (spacing ``resolution / 2`` by default, bounded
    to 2e7 nodes by coarsening; :mod:`obstacles.geodesic_lattice` says how and why the
    workspace is grown and where the floor is);
-2. its free mask: nodes whose *exact* clearance is ``> R - delta``, ``delta = h sqrt(3)/2``
-   (conservative towards a lower bound: every gap the vehicle can pass stays open; see
-   :mod:`obstacles.geodesic_lattice`);
+2. its free mask: nodes whose *exact* clearance is ``> R - delta``, ``delta = h sqrt(3)``
+   (the lattice cell's diagonal; conservative towards a lower bound: every gap the
+   vehicle can pass stays open; see :mod:`obstacles.geodesic_lattice`). When
+   ``delta >= R`` (a lattice coarsened past ``R / sqrt(3)``) nothing is blocked and the
+   field is the straight-line distance: still a lower bound, no longer informative;
 3. scikit-fmm's second-order fast marching (``skfmm.distance``, order 2) from a sphere of
    radius ``2 h`` around the start, the blocked nodes masked out; unreached nodes are inf.
 
 Accuracy (tested in tests/unit/obstacles/test_geodesic.py): in open space the marched
-distance is within ``0.5 h`` of ``|p - start|`` (order 2; measured -0.1 .. +0.17 m at
-``h = 0.5`` over 20 m) and is clamped below by it; around an obstacle it lies between
-the shortest path of clearance ``R - delta`` and that of clearance ``R`` (plus the same
-marching error). So ``t*_obs`` is a lower bound of what any vehicle can do up to the
-marching error (about ``0.5 h / v_max`` seconds), and ``>= t*`` always.
+distance is within ``0.5 h`` of ``|p - start|`` (order 2; measured 0 .. +0.12 m at
+``h = 0.5`` after the clamp) and is clamped below by it. Around an obstacle the marching
+errs *high* by about 0.6-1.0 m per 2 rad of wrapping at ``h = 0.25-0.5`` (first order
+next to the mask, shrinking slowly with ``h``); the mask's ``delta`` pays for it: behind
+a wall with a gap the marched distance lies between the analytic shortest path at
+clearance ``R - delta`` and the one at ``R`` (0.7 m below the latter at ``h = 0.5``,
+0.2 m at ``h = 0.25``), and below brute-force-checked paths (a hand polyline, Dijkstra
+grid paths on random sphere fields). So ``t*_obs`` is a lower bound of what a vehicle
+keeping clearance ``R`` can do on every case tested, not a proof; and ``>= t*`` always.
 
 :meth:`GeodesicField.distance_m` interpolates the node distances trilinearly (inf where
 any corner is blocked or unreached); outside the lattice (the space there is free) it
@@ -276,9 +282,12 @@ def _build_field(decomp: CellDecomposition, radius_m: float, s: np.ndarray,
         ax = lat.axes_m()
         phi = np.sqrt((ax[0] - s[0])[:, None, None] ** 2 + (ax[1] - s[1])[None, :, None] ** 2
                       + (ax[2] - s[2])[None, None, :] ** 2) - r0
-        d = skfmm.distance(np.ma.MaskedArray(phi, blocked), dx=h, order=2)
-        nodes = np.ma.filled(d + r0, np.inf).astype(np.float32)
-        nodes[blocked] = np.inf
+        if blocked.any():
+            d = skfmm.distance(np.ma.MaskedArray(phi, blocked), dx=h, order=2)
+            nodes = np.ma.filled(d + r0, np.inf).astype(np.float32)
+            nodes[blocked] = np.inf
+        else:  # nothing in the way: the distance is the straight line, no marching
+            nodes = (phi + r0).astype(np.float32)
     nodes.flags.writeable = False
     return GeodesicField(lat, s.copy(), start_free, nodes, time.perf_counter() - t0)
 

@@ -336,3 +336,13 @@ def test_simulate_compare_and_campaign_report_the_obstacle_oracle(tmp_path, caps
     runs = camp["per_run"]
     assert all(r["vehicles"][0]["oracle_obstacles_time_s"] == v["oracle_obstacles_time_s"]
                for r in runs)
+
+
+def test_a_lattice_too_coarse_to_block_anything_is_the_straight_line():
+    decomp = decompose(WALL, 1.0, bounds_m=WALL_BOUNDS)
+    f = geodesic_field(decomp, R, START, spacing_m=1.0)  # delta = 1.73 > R: no mask
+    assert f.lattice.inflation_m > R
+    d = f.distance_m([GOAL])[0]
+    # exact at the nodes; trilinear interpolation of the cone errs high by ~h**2 / (8 d)
+    straight = float(np.linalg.norm(GOAL - START))
+    assert straight <= d <= straight + 0.05
