@@ -39,16 +39,27 @@ Pure and synchronous: :func:`guard_step` takes the map and returns a
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Any
 
 import numpy as np
 
 from guidance.frames import direction
-from guidance.limits import FlightState, RateLimits, apply_limits, at_standstill
+from guidance.limits import (
+    FlightBatch,
+    FlightState,
+    RateLimits,
+    apply_limits,
+    apply_limits_batch,
+    at_standstill,
+)
+from obstacles.guard_prefilter import FREE, HIT, MAX_FAN, UNSURE, GuardPrefilter, fan_capsules
 from obstacles.occupancy import OccupancyMap
 
 
@@ -70,7 +81,8 @@ SIDE_WEIGHT = 0.02  # keep sliding the way the last avoidance went (no dithering
 LATERAL_WEIGHT = 0.0  # > 0 slides slowly along walls (tried 0.2: more dead ends)
 CLEAR_CHECKS = 32  # candidates tried for a step clear ahead, best ranked first
 SAFE_CHECKS = 96  # then for a step that is merely safe
-_MAX_FAN = 6  # capsules in a lag fan at most (the inflation grows instead)
+_MAX_FAN = MAX_FAN  # capsules in a lag fan at most (the inflation grows instead)
+PREFILTER_CHUNKS = (8, 32)  # candidates classified per bulk call: [0, 8), [8, 32), rest
 
 
 def _point_segment_distance(x: np.ndarray, e: np.ndarray) -> float:
@@ -78,6 +90,12 @@ def _point_segment_distance(x: np.ndarray, e: np.ndarray) -> float:
     ee = float(e @ e)
     t = 0.0 if ee == 0.0 else min(max(float(x @ e) / ee, 0.0), 1.0)
     return float(np.linalg.norm(x - t * e))
+
+
+@functools.cache
+def _linspace(n: int) -> tuple[float, ...]:
+    """``np.linspace(-1, 1, n)`` as Python floats (the same values)."""
+    return tuple(float(x) for x in np.linspace(-1.0, 1.0, n))
 
 
 def _fibonacci_directions(n: int) -> np.ndarray:
@@ -113,6 +131,8 @@ class GuardConfig:
     # The daemon sets it below its loop period: a setpoint late by a long search is
     # worse than a brake (the autopilot's offboard-loss failsafe would take over)
     time_budget_s: float | None = None
+    # check the candidates in bulk (obstacles.guard_prefilter; same decisions, less time)
+    prefilter: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.radius_m) and self.radius_m > 0.0):
@@ -146,6 +166,7 @@ class Guard:
         self._sphere = _fibonacci_directions(config.n_sphere)
         self._side: np.ndarray | None = None  # unit direction of the last avoidance
         self._floor_m = float(np.asarray(occupancy.bounds_m, dtype=float)[0, 2])
+        self.prefilter = GuardPrefilter(occupancy) if config.prefilter else None
 
     def stop_time_s(self, extra_stop_s: float = 0.0) -> float:
         """The stop time of this step: the configured one plus ``extra_stop_s``, what
@@ -213,32 +234,42 @@ class Guard:
         turn = 0.0 if math.isinf(m) or m <= 0.0 else (math.pi / 2) / m
         return max(turn, self.stop_time_s(extra_stop_s))
 
-    def _candidates(self, prev: FlightState, proposed: FlightState, limits: RateLimits,
-                    Ts: float, toward: np.ndarray) -> list[FlightState]:
-        """Velocities reachable in one step per eq 3, around the proposed one; the last
-        is the brake (``v_min``)."""
+    def _commands(self, prev: FlightState, proposed: FlightState, limits: RateLimits,
+                  Ts: float, toward: np.ndarray) -> np.ndarray:
+        """The commanded velocities of the candidates, ``(K, 3)``, around the proposed
+        one: the directions reachable in one step per eq 3 times the speeds tried."""
         cfg = self.config
         speeds = sorted({max(f * proposed.v_m_s, limits.v_min_m_s * 1.0001)
                          for f in cfg.speed_fractions}, reverse=True)
         free_angles = at_standstill(prev, limits) or (
             math.isinf(limits.M1_rad_s) and math.isinf(limits.M2_rad_s))
-        dirs: list[np.ndarray] = [direction(proposed.mu_rad, proposed.varpi_rad)]
+        dirs: list[Any] = [direction(proposed.mu_rad, proposed.varpi_rad)]
         if free_angles:
             dirs.extend(self._sphere)
             dirs.append(toward)
         else:
-            n = max(cfg.n_angle, 2)
+            # the M1 / M2 grid; guidance.frames.direction written out with math.* (the
+            # same floats, bit for bit, without a numpy call per direction)
+            lin = _linspace(max(cfg.n_angle, 2))
             dmu = limits.M1_rad_s * Ts if math.isfinite(limits.M1_rad_s) else math.pi
             dvp = limits.M2_rad_s * Ts if math.isfinite(limits.M2_rad_s) else math.pi
-            for a in np.linspace(-1.0, 1.0, n):
-                for b in np.linspace(-1.0, 1.0, n):
-                    mu = float(np.clip(prev.mu_rad + a * dmu, -math.pi / 2, math.pi / 2))
-                    dirs.append(direction(mu, prev.varpi_rad + b * dvp))
-        out = []
-        for d in dirs:
-            for s in speeds:
-                f, _ = apply_limits(prev, s * np.asarray(d), limits, Ts)
-                out.append(f)
+            half = math.pi / 2
+            for a in lin:
+                mu = min(max(prev.mu_rad + a * dmu, -half), half)
+                cm, sm = math.cos(mu), math.sin(mu)
+                for b in lin:
+                    vp = prev.varpi_rad + b * dvp
+                    dirs.append((cm * math.cos(vp), cm * math.sin(vp), sm))
+        d = np.array(dirs, dtype=float)
+        sp = np.array(speeds, dtype=float)
+        return (d[:, None, :] * sp[None, :, None]).reshape(-1, 3)
+
+    def _candidates(self, prev: FlightState, proposed: FlightState, limits: RateLimits,
+                    Ts: float, toward: np.ndarray) -> list[FlightState]:
+        """Velocities reachable in one step per eq 3, around the proposed one (the
+        limited :meth:`_commands`); the last is the brake (``v_min``)."""
+        out = [apply_limits(prev, c, limits, Ts)[0]
+               for c in self._commands(prev, proposed, limits, Ts, toward)]
         out.append(apply_limits(prev, np.zeros(3), limits, Ts)[0])
         return out
 
@@ -265,7 +296,9 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
     also free for :meth:`Guard.ahead_s` more (the time to turn away). The proposed step
     is kept when clear; otherwise the safe candidate with the best score wins: clear
     ones first, then closing speed toward the target, then closeness to the command
-    and to the side taken last time."""
+    and to the side taken last time. With :attr:`GuardConfig.prefilter` the candidates
+    are generated, ranked and checked in bulk (:mod:`obstacles.guard_prefilter`), with
+    the same answers."""
     deadline = (math.inf if guard.config.time_budget_s is None
                 else time.perf_counter() + guard.config.time_budget_s)
     p_m = np.asarray(p_m, dtype=float)
@@ -280,51 +313,159 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
     toward = los / rng if rng > 0.0 else direction(proposed.mu_rad, proposed.varpi_rad)
     v_prop = proposed.velocity
     u_prop = v_prop / max(float(np.linalg.norm(v_prop)), 1e-12)
-    inside = occ.sweep_hits(p_m, p_m, cfg.radius_m)
-
-    cands = guard._candidates(prev, proposed, limits, Ts, toward)
-    brake = cands[-1]
-    best, checked = None, 1
-    if inside:
+    if occ.sweep_hits(p_m, p_m, cfg.radius_m):  # inside the margin: escape
+        cands = guard._candidates(prev, proposed, limits, Ts, toward)
         best = _best_escape(guard, cands, p_m, toward, Ts, deadline)
-        checked += len(cands)
-    else:
-        # rank by the score a candidate would have (closing speed toward the target,
-        # then closeness to the command and to the side taken last time); take the
-        # first that is clear, else the first that is at least safe
-        def rank(f: FlightState) -> float:
-            v = f.velocity
-            u = v / max(f.v_m_s, 1e-12)
-            side = 0.0 if guard._side is None else float(u @ guard._side)
-            closing = float(v @ toward)
-            lateral = math.sqrt(max(f.v_m_s * f.v_m_s - closing * closing, 0.0))
-            return (closing - LATERAL_WEIGHT * lateral + 0.05 * f.v_m_s * float(u @ u_prop)
-                    + SIDE_WEIGHT * f.v_m_s * side)
-
-        ranked = sorted(cands[:-1], key=rank, reverse=True)  # the brake: last resort
-        # the best CLEAR_CHECKS candidates must be clear ahead, else the best
-        # SAFE_CHECKS merely safe (a bounded cost per step: the daemon's loop), else
-        # the brake
-        tiers = (((ahead, CLEAR_CHECKS), (0.0, SAFE_CHECKS)) if ahead > 0.0
-                 else ((0.0, SAFE_CHECKS),))
-        for look, budget in tiers:
-            for f in [*ranked[:budget], brake]:
-                if time.perf_counter() > deadline:
-                    break  # out of time: the brake, uncertified ("trapped")
-                checked += 1
-                if guard.step_is_free(p_m, v_flown, f.velocity, Ts, look, extra_stop_s):
-                    best = f
-                    break
-            if best is not None or time.perf_counter() > deadline:
-                break
-    if best is not None and inside:
-        return GuardDecision(best, GuardAction.ESCAPE, checked)
+        if best is None:
+            return GuardDecision(cands[-1], GuardAction.TRAPPED, 1 + len(cands))
+        return GuardDecision(best, GuardAction.ESCAPE, 1 + len(cands))
+    # the best CLEAR_CHECKS candidates must be clear ahead, else the best SAFE_CHECKS
+    # merely safe (a bounded cost per step: the daemon's loop), else the brake
+    tiers = (((ahead, CLEAR_CHECKS), (0.0, SAFE_CHECKS)) if ahead > 0.0
+             else ((0.0, SAFE_CHECKS),))
+    args = (p_m, v_flown, prev, proposed, limits, Ts, toward, u_prop, tiers, extra_stop_s,
+            deadline)
+    found = None if guard.prefilter is None else search_prefiltered(guard, *args)
+    best, brake, checked = _search(guard, *args) if found is None else found
     if best is brake:
         return GuardDecision(brake, GuardAction.BRAKE, checked)
     if best is not None:
         guard._side = best.velocity / max(best.v_m_s, 1e-12)
         return GuardDecision(best, GuardAction.AVOID, checked)
     return GuardDecision(brake, GuardAction.TRAPPED, checked)
+
+
+def _rank_key(guard: Guard, toward: np.ndarray, u_prop: np.ndarray
+              ) -> Callable[[FlightState], float]:
+    """The score a candidate would have: closing speed toward the target, then
+    closeness to the command and to the side taken last time (:func:`rank_batch`)."""
+    side_u = guard._side
+
+    def rank(f: FlightState) -> float:
+        v = f.velocity
+        u = v / max(f.v_m_s, 1e-12)
+        side = 0.0 if side_u is None else float(u @ side_u)
+        closing = float(v @ toward)
+        lateral = math.sqrt(max(f.v_m_s * f.v_m_s - closing * closing, 0.0))
+        return (closing - LATERAL_WEIGHT * lateral + 0.05 * f.v_m_s * float(u @ u_prop)
+                + SIDE_WEIGHT * f.v_m_s * side)
+
+    return rank
+
+
+def rank_batch(V: np.ndarray, speed: np.ndarray, toward: np.ndarray, u_prop: np.ndarray,
+               side_u: np.ndarray | None) -> np.ndarray:
+    """:func:`_rank_key`'s score for rows ``V`` (``(K, 3)``) of speeds ``speed``."""
+    u = V / np.maximum(speed, 1e-12)[:, None]
+    side = 0.0 if side_u is None else u @ side_u
+    closing = V @ toward
+    lateral = np.sqrt(np.maximum(speed * speed - closing * closing, 0.0))
+    return (closing - LATERAL_WEIGHT * lateral + 0.05 * speed * (u @ u_prop)
+            + SIDE_WEIGHT * speed * side)
+
+
+def _search(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightState,
+            proposed: FlightState, limits: RateLimits, Ts: float, toward: np.ndarray,
+            u_prop: np.ndarray, tiers: tuple[tuple[float, int], ...], extra_stop_s: float,
+            deadline: float) -> tuple[FlightState | None, FlightState, int]:
+    """The candidate search one step at a time: ``(best or None, brake, checked)``.
+    Rank every candidate; per tier take the first that is free for the tier's look
+    ahead, else the brake if that is."""
+    cands = guard._candidates(prev, proposed, limits, Ts, toward)
+    brake = cands[-1]
+    ranked = sorted(cands[:-1], key=_rank_key(guard, toward, u_prop), reverse=True)
+    best, checked = None, 1
+    for look, budget in tiers:
+        for f in [*ranked[:budget], brake]:
+            if time.perf_counter() > deadline:
+                break  # out of time: the brake, uncertified ("trapped")
+            checked += 1
+            if guard.step_is_free(p_m, v_flown, f.velocity, Ts, look, extra_stop_s):
+                best = f
+                break
+        if best is not None or time.perf_counter() > deadline:
+            break
+    return best, brake, checked
+
+
+def search_prefiltered(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray,
+                       prev: FlightState, proposed: FlightState, limits: RateLimits,
+                       Ts: float, toward: np.ndarray, u_prop: np.ndarray,
+                       tiers: tuple[tuple[float, int], ...], extra_stop_s: float,
+                       deadline: float) -> tuple[FlightState | None, FlightState, int] | None:
+    """:func:`_search` in bulk, with its answers (``None``: too many boxes near, do it the
+    scalar way).
+
+    The candidates are limited by :func:`guidance.limits.apply_limits_batch` and ranked
+    by :func:`rank_batch`; where two batch scores are within ``1e-9`` of each other the
+    scalar :func:`guidance.limits.apply_limits` and score decide (the twins agree to
+    1e-12, so every other pair is in the scalar order). Each tier's candidates are
+    classified in chunks (:data:`PREFILTER_CHUNKS`) by :mod:`obstacles.guard_prefilter`;
+    an ``UNSURE`` one, and the brake, are checked by :meth:`Guard.step_is_free`. The
+    state returned is always the scalar limiter's."""
+    pf = guard.prefilter
+    assert pf is not None
+    cmds = guard._commands(prev, proposed, limits, Ts, toward)
+    K = len(cmds)
+    one = np.ones(K)
+    batch, _ = apply_limits_batch(FlightBatch(prev.v_m_s * one, prev.mu_rad * one,
+                                              prev.varpi_rad * one, prev.turn_sign * one),
+                                  cmds, limits, Ts)
+    V = batch.velocity
+    exact: dict[int, FlightState] = {}
+
+    def state(i: int) -> FlightState:  # the scalar limiter's candidate i (K: the brake)
+        if i not in exact:
+            exact[i] = apply_limits(prev, cmds[i] if i < K else np.zeros(3), limits, Ts)[0]
+        return exact[i]
+
+    score = rank_batch(V, batch.v_m_s, toward, u_prop, guard._side)
+    order = np.argsort(-score, kind="stable")
+    s_sorted = score[order]
+    close = np.abs(np.diff(s_sorted)) <= 1e-9 * np.maximum(1.0, np.abs(s_sorted[1:]))
+    if close.any():
+        rank = _rank_key(guard, toward, u_prop)
+        score = score.copy()
+        for i in np.union1d(order[1:][close], order[:-1][close]).tolist():
+            score[i] = rank(state(i))
+        order = np.argsort(-score, kind="stable")
+    T = Ts + guard.stop_time_s(extra_stop_s)
+    cfg = guard.config
+    best, checked = None, 1
+    for look, budget in tiers:
+        idx = order[:budget].tolist()
+        status = np.full(len(idx), UNSURE, dtype=np.int8)
+        done = 0
+        for pos in range(len(idx) + 1):
+            if time.perf_counter() > deadline:
+                break  # out of time: the brake, uncertified ("trapped")
+            checked += 1
+            if pos == len(idx):
+                brake = state(K)
+                if guard.step_is_free(p_m, v_flown, brake.velocity, Ts, look, extra_stop_s):
+                    best = brake
+                break
+            if pos == done:  # classify the next chunk
+                stop = min(len(idx), next((c for c in PREFILTER_CHUNKS if c > pos), len(idx)))
+                caps = fan_capsules(V[idx[pos:stop]], v_flown, T, look, cfg.radius_m,
+                                    cfg.detection_range_m, cfg.lagged)
+                got = pf.classify(p_m, caps)
+                if got is None and pos == 0 and look == tiers[0][0]:
+                    return None
+                if got is not None:
+                    status[pos:stop] = got
+                done = stop
+            st = int(status[pos])
+            if st == HIT:
+                continue
+            f = state(idx[pos])
+            if st == FREE or guard.step_is_free(p_m, v_flown, f.velocity, Ts, look,
+                                                extra_stop_s):
+                best = f
+                break
+        if best is not None or time.perf_counter() > deadline:
+            break
+    return best, state(K), checked
 
 
 def _best_escape(guard: Guard, cands: list[FlightState], p_m: np.ndarray,
