@@ -16,19 +16,24 @@ The kinds (ENU, z up; the vehicle starts near ``x = 0`` and the target is ahead 
   the target behind its back wall;
 - ``maze``: a perfect maze (randomised depth-first search) of 15 m cells with 1 m walls
   from ground to top; the vehicle in one corner cell, the target in the opposite one;
-- ``clutter``: spheres and z-cylinders between the two (one sphere on the line of sight),
-  every shape below ``top - 8 m`` and none near the column above the start and the
-  target's path, so a way over them always exists.
+- ``clutter``: spheres and z-cylinders between the two (one sphere on the line of sight
+  where it fits), every shape below ``top - 8 m`` and none near the column above the
+  start and the target's path, so a way over them always exists.
 
 Every world is checked before it is returned, by exact point distances to the shapes
 (:func:`shape_distance`): the vehicle's start and the target's path sampled at every step
 over ``max_time`` keep :data:`CLEARANCE_M` from every shape and lie inside the bounds by
-``R + 1 m``; for ``wall_gap`` and ``u_trap`` the segment start -> target at ``t = 0``
-passes through a shape (:func:`segment_hits`: sampled every 0.1 m; a sample inside is a
-sure hit). A draw that fails is drawn again from the same generator (at most
-:data:`MAX_ATTEMPTS` times, so the draw is bounded and still deterministic). The target
-flies a circle (``heading: "h0 + w*t"``), so it stays inside the bounds however long the
-flight. ``max_time`` is about 2.5 times the flight an estimated path needs.
+``R + 1 m``; the vehicle starts at speed, so its initial run (:func:`initial_run`, as far
+as it flies before it can stop) keeps ``R`` + a cell diagonal from every shape; for
+``wall_gap`` and ``u_trap`` the segment start -> target at ``t = 0`` passes through a
+shape (:func:`segment_hits`: sampled every 0.1 m; a sample inside is a sure hit). A draw
+that fails is drawn again from the same generator (at most :data:`MAX_ATTEMPTS` times, so
+the draw is bounded and still deterministic). The target flies a circle (``heading:
+"h0 + w*t"``), so it stays inside the bounds however long the flight. ``max_time`` is
+about 2.5 times the flight an estimated path needs. The map is blank beyond
+``map.bounds`` and the guard keeps only to its floor, so each world has a ``geofence``
+:data:`FENCE_M` beyond the bounds (action hold): walls that run to a face of the bounds
+cannot be passed round outside the map.
 """
 
 from __future__ import annotations
@@ -45,9 +50,11 @@ __all__ = [
     "KINDS",
     "R_M",
     "forest_trunks",
+    "initial_run",
     "random_world",
     "segment_hits",
     "shape_distance",
+    "stopping_run_m",
     "target_positions",
     "world_family",
 ]
@@ -65,6 +72,7 @@ SAMPLE_TIME_S = 0.05
 MAX_ATTEMPTS = 100  # redraws of one world before giving up (never reached by the family)
 MAZE_CELL_M = 15
 LIMITS = {"M1": 1.0, "M2": 1.2}
+FENCE_M = 1.0  # the geofence beyond map.bounds: less than R, so no way round outside
 
 
 def _r(x: float, nd: int = 2) -> float:
@@ -147,13 +155,14 @@ def _circle(rng: np.random.Generator, p0: np.ndarray, r_lo: float, r_hi: float,
 
 def _mission(name: str, p_V: Any, speed: float, target: dict[str, Any],
              obstacles: list[dict[str, Any]], bounds: Any, detection_m: float,
-             max_time_s: float) -> dict[str, Any]:
+             max_time_s: float, heading: float | None = None) -> dict[str, Any]:
+    start = {} if heading is None else {"heading": heading, "flight_path_angle": 0.0}
     return {
         "name": name, "frame": "enu", "sample_time": SAMPLE_TIME_S,
         "max_time": float(math.ceil(max_time_s)), "capture_radius": 1.0,
         "vehicles": [{
             "name": "chaser", "position": [_r(v) for v in p_V], "speed": _r(speed, 1),
-            "radius": RADIUS_M,
+            **start, "radius": RADIUS_M,
             "limits": {"v_min": 0.5, "v_max": _r(speed, 1), **LIMITS},
             "dynamics": {"time_constant": 0.3, "max_accel": 8.0},
             "guidance": {"law": "parallel"},
@@ -163,12 +172,39 @@ def _mission(name: str, p_V: Any, speed: float, target: dict[str, Any],
         "map": {"resolution": RESOLUTION_M,
                 "bounds": [[float(v) for v in bounds[0]], [float(v) for v in bounds[1]]],
                 "safety_margin": MARGIN_M, "detection_range": float(detection_m)},
+        # the map's volume and FENCE_M more: a way round a wall's end or over its top
+        # outside the map (where the map is blank) ends the run with a hold
+        "geofence": {"bounds": [[float(v) - FENCE_M for v in bounds[0]],
+                                [float(v) + FENCE_M for v in bounds[1]]], "action": "hold"},
     }
+
+
+def stopping_run_m(speed_m_s: float) -> float:
+    """How far a vehicle of these worlds flies before it can stop from ``speed_m_s``:
+    the lag (0.3 s) at speed, then braking at 8 m/s^2, plus 2 m."""
+    return 0.3 * speed_m_s + speed_m_s**2 / (2 * 8.0) + 2.0
+
+
+def initial_run(mission: dict[str, Any], n: int = 64) -> np.ndarray:
+    """``n`` points from the vehicle's start along its initial velocity (its ``heading``
+    / ``flight_path_angle`` if given, else toward the target, as the simulator starts
+    it) over :func:`stopping_run_m`: a vehicle already at speed there must not meet a
+    shape before it could stop."""
+    v = mission["vehicles"][0]
+    p_V = np.asarray(v["position"], float)
+    d = np.asarray(mission["target"]["position"], float) - p_V
+    mu = float(v.get("flight_path_angle", math.atan2(d[2], math.hypot(d[0], d[1]))))
+    varpi = float(v.get("heading", math.atan2(d[1], d[0])))
+    u = np.array([math.cos(mu) * math.cos(varpi), math.cos(mu) * math.sin(varpi),
+                  math.sin(mu)])
+    s = np.linspace(0.0, stopping_run_m(abs(float(v["speed"]))), n)[:, None]
+    return p_V + s * u
 
 
 def _check(mission: dict[str, Any], blocked: bool) -> bool:
     """The world's promises (module notes): start and target path clear and inside,
-    and (``blocked``) the line of sight through a shape at t = 0."""
+    the initial run clear of the shapes by R + a cell diagonal, and (``blocked``) the
+    line of sight through a shape at t = 0."""
     obs = mission["obstacles"]
     p_V = np.asarray(mission["vehicles"][0]["position"], float)
     path = target_positions(mission)
@@ -177,6 +213,9 @@ def _check(mission: dict[str, Any], blocked: bool) -> bool:
     if np.any(pts < b[0] + INSIDE_M) or np.any(pts > b[1] - INSIDE_M):
         return False
     if np.any(shape_distance(obs, pts) < CLEARANCE_M):
+        return False
+    run = initial_run(mission)
+    if np.any(shape_distance(obs, run) < R_M + math.sqrt(3.0) * RESOLUTION_M):
         return False
     return not blocked or segment_hits(obs, p_V, path[0])
 
@@ -273,8 +312,10 @@ def _maze(rng: np.random.Generator) -> tuple[dict[str, Any], float]:
     target = _circle(rng, p_G, 1.0, 1.2, 1.0, 2.0)
     speed = rng.uniform(8.0, 12.0)
     path_m = nx * ny * c
+    # at speed from the start, the vehicle first flies out of its cell's open side
+    heading = 0.0 if (0, 0, 1, 0) in open_ else round(math.pi / 2, 4)
     return _mission("maze", p_V, speed, target, obstacles, [[0, 0, 0], [X, Y, H]], 30.0,
-                    10 + 2.5 * path_m / speed), speed
+                    10 + 2.5 * path_m / speed, heading=heading), speed
 
 
 def _clutter_shape(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray,
@@ -297,26 +338,29 @@ def _clutter(rng: np.random.Generator) -> tuple[dict[str, Any], float]:
     p_V = np.array([0.0, 0.0, z0])
     p_G = np.array([L - 15.0, rng.uniform(-6, 6), rng.uniform(5.0, top - 2.0)])
     target = _circle(rng, p_G, 2.0, 5.0, 2.0, 4.0)
-    probe = _mission("clutter", p_V, 10.0, target, [], [[-10, -Y, 0], [L, Y, H]], 30.0, 60.0)
+    speed = rng.uniform(10.0, 14.0)
+    probe = _mission("clutter", p_V, speed, target, [], [[-10, -Y, 0], [L, Y, H]], 30.0, 60.0)
     path = target_positions(probe)[::10]
-    # the columns above the start and the target's path stay clear: a way over everything
+    # the columns above the start and the target's path stay clear (a way over
+    # everything), and so does the vehicle's initial run (it starts at speed)
     cols = np.concatenate([np.column_stack([np.repeat(pts[:, :2], len(zs), 0),
                                             np.tile(zs, len(pts))])
                            for pts, zs in ((p_V[None], np.arange(z0, H, 1.0)),
-                                           *((q[None], np.arange(q[2], H, 1.0)) for q in path))])
+                                           *((q[None], np.arange(q[2], H, 1.0)) for q in path))]
+                          + [initial_run(probe)])
     mid = 0.5 * (p_V + p_G)
     r_mid = min(4.0, top - mid[2])
-    obstacles = [{"sphere": {"center": [_r(v) for v in mid], "radius": _r(r_mid)}}] if (
+    first = [{"sphere": {"center": [_r(v) for v in mid], "radius": _r(r_mid)}}] if (
         r_mid > 1.5) else []
     lo, hi = np.array([8.0, -Y + 3.0, 0.0]), np.array([L - 8.0, Y - 3.0, top])
     want = int(rng.integers(15, 41))
+    obstacles: list[dict[str, Any]] = []
     for _ in range(20 * want):  # bounded draws of shapes
         if len(obstacles) >= want:
             break
-        shape = _clutter_shape(rng, lo, hi, top)
+        shape = first.pop() if first else _clutter_shape(rng, lo, hi, top)
         if float(shape_distance([shape], cols).min()) >= CLEARANCE_M:
             obstacles.append(shape)
-    speed = rng.uniform(10.0, 14.0)
     path_m = L + 2 * Y + H
     return _mission("clutter", p_V, speed, target, obstacles, [[-10, -Y, 0], [L, Y, H]],
                     30.0, 10 + 2.5 * path_m / speed), speed

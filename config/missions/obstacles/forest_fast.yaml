@@ -1,12 +1,13 @@
 # A dense forest at speed: 150 trunks (z-axis cylinders from the ground to the top of the
 # workspace, 10 m, radius 0.3-0.6 m) over x = 15..195, y = -40..40, centres at least 8 m
-# apart, so the way is through the trunks, never over them. The positions are
+# apart, so the way is through the trunks, never over them (the geofence). Positions:
 # sitl_harness.worlds.forest_trunks(15, 150, (15, -40), (195, 40), 8.0, (0.3, 0.6), 10.0,
-# keep_out=<the start and the target's path>, keep_out_m=worlds.CLEARANCE_M), written
-# out. The vehicle flies at 15 m/s from (0, 0, 5); the target circles in a glade at the
-# far side (radius 6 m about (180, 6, 5), 3 m/s), seen through the trunks. The planner's
-# finest cell is 0.5 m: the channels between trunks are wider than 1 m, and at 0.25 m
-# its free space has 630,000 cells (9 s to build here) against 90,000 (1 s).
+# keep_out=<the vehicle's initial run and the target's path>,
+# keep_out_m=worlds.CLEARANCE_M), written out. The vehicle flies at 15 m/s from
+# (0, 0, 5); the target circles in a glade at the far side (radius 6 m about (180, 6, 5),
+# 3 m/s), seen through the trunks. The planner's finest cell is 0.5 m: the channels
+# between trunks are wider than 1 m, and at 0.25 m its free space has 630,000 cells
+# (9 s to build here) against 90,000 (1 s).
 name: forest_fast
 frame: enu
 sample_time: 0.05
@@ -158,7 +159,6 @@ obstacles:
   - cylinder: {center: [141.0, -38.3, 5], radius: 0.55, height: 10}
   - cylinder: {center: [82.1, 38.4, 5], radius: 0.45, height: 10}
   - cylinder: {center: [155.0, -27.6, 5], radius: 0.47, height: 10}
-  - cylinder: {center: [19.3, -4.1, 5], radius: 0.60, height: 10}
   - cylinder: {center: [172.2, 14.3, 5], radius: 0.30, height: 10}
   - cylinder: {center: [39.5, 24.4, 5], radius: 0.48, height: 10}
   - cylinder: {center: [68.8, -39.6, 5], radius: 0.42, height: 10}
@@ -177,9 +177,15 @@ obstacles:
   - cylinder: {center: [158.1, -37.5, 5], radius: 0.54, height: 10}
   - cylinder: {center: [102.5, 38.9, 5], radius: 0.57, height: 10}
   - cylinder: {center: [113.4, 26.8, 5], radius: 0.56, height: 10}
+  - cylinder: {center: [145.0, 39.9, 5], radius: 0.55, height: 10}
 map:
   resolution: 1.0
   bounds: [[-10, -50, 0], [210, 50, 10]]
   safety_margin: 1.0
   detection_range: 30
   planner: {min_cell: 0.5}
+# the mapped volume and 1 m more (less than R): going round a wall's end or over its
+# top outside the map (where the map is blank) ends the run with a hold
+geofence:
+  bounds: [[-11, -51, -1], [211, 51, 11]]
+  action: hold

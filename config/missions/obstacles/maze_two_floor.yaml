@@ -14,6 +14,9 @@ vehicles:
   - name: chaser
     position: [6, 6, 5]
     speed: 8
+    # it starts at speed: along the open corridor, not up into the slab 6 m above
+    heading: "pi/2"
+    flight_path_angle: 0
     radius: 0.5
     limits: {v_min: 0.5, v_max: 8, M1: 1.0, M2: 1.2}
     # a multicopter's response (the SITL harness's default airframe)
@@ -41,3 +44,8 @@ map:
   bounds: [[0, 0, 0], [60, 60, 24]]
   safety_margin: 1.0
   detection_range: 30
+# the mapped volume and 1 m more (less than R): going round a wall's end or over its
+# top outside the map (where the map is blank) ends the run with a hold
+geofence:
+  bounds: [[-1, -1, -1], [61, 61, 25]]
+  action: hold

@@ -32,3 +32,8 @@ map:
   bounds: [[-10, -30, 0], [130, 30, 36]]
   safety_margin: 1.0
   detection_range: 30
+# the mapped volume and 1 m more (less than R): going round a wall's end or over its
+# top outside the map (where the map is blank) ends the run with a hold
+geofence:
+  bounds: [[-11, -31, -1], [131, 31, 37]]
+  action: hold

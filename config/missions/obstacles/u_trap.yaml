@@ -33,3 +33,8 @@ map:
   bounds: [[-10, -32, 0], [160, 32, 44]]
   safety_margin: 1.0
   detection_range: 30
+# the mapped volume and 1 m more (less than R): going round a wall's end or over its
+# top outside the map (where the map is blank) ends the run with a hold
+geofence:
+  bounds: [[-11, -33, -1], [161, 33, 45]]
+  action: hold

@@ -14,6 +14,9 @@ vehicles:
   - name: chaser
     position: [22, -6, 10]
     speed: 10
+    # it starts at speed: up its street, not into the corner of the block ahead
+    heading: "pi/2"
+    flight_path_angle: 0
     radius: 0.5
     limits: {v_min: 0.5, v_max: 10, M1: 1.0, M2: 1.2}
     # a multicopter's response (the SITL harness's default airframe)
@@ -39,3 +42,8 @@ map:
   bounds: [[-10, -10, 0], [82, 82, 20]]
   safety_margin: 1.0
   detection_range: 30
+# the mapped volume and 1 m more (less than R): going round a wall's end or over its
+# top outside the map (where the map is blank) ends the run with a hold
+geofence:
+  bounds: [[-11, -11, -1], [83, 83, 21]]
+  action: hold

@@ -31,3 +31,8 @@ map:
   bounds: [[-10, -40, 0], [190, 40, 50]]
   safety_margin: 1.0
   detection_range: 40
+# the mapped volume and 1 m more (less than R): going round a wall's end or over its
+# top outside the map (where the map is blank) ends the run with a hold
+geofence:
+  bounds: [[-11, -41, -1], [191, 41, 51]]
+  action: hold

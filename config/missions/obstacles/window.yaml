@@ -33,3 +33,8 @@ map:
   bounds: [[-20, -30, 0], [140, 30, 40]]
   safety_margin: 1.0
   detection_range: 30
+# the mapped volume and 1 m more (less than R): going round a wall's end or over its
+# top outside the map (where the map is blank) ends the run with a hold
+geofence:
+  bounds: [[-21, -31, -1], [141, 31, 41]]
+  action: hold

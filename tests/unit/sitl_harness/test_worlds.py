@@ -11,12 +11,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 from helpers.paths import MISSIONS
 
 from companion.mission.loader import load_mission, mission_from_raw
 from companion.mission.model import Mission
-from companion.navigation.scenario import target_path
-from obstacles.brute_force import point_box_distance_sq
+from companion.navigation.scenario import initial_state, target_path
+from obstacles.brute_force import capsule_hits, point_box_distance_sq
 from obstacles.decomposition import CellDecomposition, decompose
 from obstacles.occupancy import OccupancyMap, map_from_decomposition
 from obstacles.primitives import primitive_from_spec
@@ -30,6 +31,10 @@ R = 1.5  # radius 0.5 + safety margin 1.0, the same in every new mission
 @cache
 def _mission(name: str) -> Mission:
     return load_mission(MISSIONS / "obstacles" / f"{name}.yaml")
+
+
+def _raw(name: str) -> dict[str, Any]:
+    return yaml.safe_load((MISSIONS / "obstacles" / f"{name}.yaml").read_text())
 
 
 @cache
@@ -61,6 +66,17 @@ def _path(mission: Mission) -> np.ndarray:
     return target_path(mission)[2]
 
 
+def _initial_run_hits(mission: Mission, decomp: CellDecomposition) -> bool:
+    """Does the capsule (radius R) along the simulator's initial velocity, as far as
+    the vehicle flies before it can stop (0.3 s lag, then 8 m/s^2), meet a cell?"""
+    v = mission.vehicles[0]
+    state = initial_state(v, _path(mission)[0])
+    speed = float(np.linalg.norm(state.v_m_s))
+    run = 0.3 * speed + speed**2 / 16.0
+    end = v.position_m + run * state.v_m_s / speed
+    return capsule_hits(v.position_m, end, R, decomp.occupied_boxes_m)
+
+
 @pytest.mark.parametrize("name", NEW)
 def test_every_new_mission_loads_as_a_multicopter(name: str) -> None:
     m = _mission(name)
@@ -87,6 +103,17 @@ def test_the_straight_path_is_blocked_and_start_and_target_path_are_free(name: s
     assert _cell_clearance(_decomp(name), pts).min() > R, name
     b = m.map.bounds_m
     assert np.all(pts > b[0] + R) and np.all(pts < b[1] - R), name
+
+
+@pytest.mark.parametrize("name", NEW)
+def test_the_vehicle_can_stop_before_anything_and_cannot_leave_the_map(name: str) -> None:
+    """The vehicle starts at speed: its run until it can stop is free of the cells. The
+    map is blank beyond its bounds (the guard keeps only to the floor), so a geofence 1 m
+    (< R) beyond them ends a run that goes round a wall outside the map."""
+    m = _mission(name)
+    assert not _initial_run_hits(m, _decomp(name)), name
+    assert m.geofence is not None and m.map is not None and m.geofence.action == "hold"
+    assert np.allclose(m.geofence.bounds_m, m.map.bounds_m + np.array([[-1.0], [1.0]])), name
 
 
 def _free_at(decomp: CellDecomposition, pts: np.ndarray) -> np.ndarray:
@@ -193,7 +220,8 @@ def test_the_fast_forest_is_dense_seeded_and_at_speed() -> None:
                                     "sample_time": 0.05, "max_time": 45})
     assert np.allclose(path, _path(m))
     gen = worlds.forest_trunks(15, 150, (15, -40), (195, 40), 8.0, (0.3, 0.6), 10.0,
-                               keep_out=np.vstack([[0, 0, 5], path]),
+                               keep_out=np.vstack([worlds.initial_run(_raw("forest_fast")),
+                                                   path]),
                                keep_out_m=worlds.CLEARANCE_M)
     assert [g["cylinder"]["center"][:2] for g in gen] == [list(t.center_m[:2])
                                                           for t in m.obstacles]
@@ -302,6 +330,9 @@ def test_random_world_start_and_target_path_are_free_on_the_map(i: int) -> None:
     pts = np.vstack([m.vehicles[0].position_m, path[::5]])
     assert _cell_clearance(d, pts).min() >= R + 1.0 - 1e-9, name
     assert _shape_clearance(m, pts).min() >= worlds.CLEARANCE_M - 1e-9, name
+    assert not _initial_run_hits(m, d), name
+    assert m.geofence is not None
+    assert np.allclose(m.geofence.bounds_m, m.map.bounds_m + np.array([[-1.0], [1.0]])), name
 
 
 def test_random_walls_and_traps_block_the_line_of_sight_at_t0() -> None:
