@@ -37,6 +37,7 @@ import numpy as np
 from companion.daemon.fleet_arrival import FleetArrival
 from companion.daemon.jsonl_log import JsonlLog
 from companion.daemon.link_delay import LinkDelay
+from companion.daemon.plan_worker import PlanRequest, PlanWorker
 from companion.daemon.report import RunConfig, RunReport
 from companion.daemon.safe_stop import SafeStop, request_mode
 from companion.daemon.supervisor import Action, Inputs, Mode, Phase, Send, Supervisor
@@ -52,6 +53,7 @@ from estimation.target_estimate import TargetEstimate
 from guidance.frames import enu_to_ned, ned_to_enu
 from guidance.oracle import oracle_time_piecewise
 from obstacles.avoidance import GuardAction
+from obstacles.planner import Plan
 
 __all__ = ["EngagementLoop", "EventSink", "FenceWatch", "StepInput", "VehicleSample"]
 
@@ -135,7 +137,7 @@ class EngagementLoop:
                  nav: Navigator, report: RunReport, log: JsonlLog | None,
                  events: EventSink, stop: asyncio.Event, period_s: float,
                  fleet: FleetArrival | None, score: EngagementScore,
-                 stopper: SafeStop) -> None:
+                 stopper: SafeStop, planner: PlanWorker | None = None) -> None:
         self.mission: Mission = cfg.mission
         self.vehicle, self.target, self.nav = vehicle, target, nav
         self.report, self.log, self.events, self.stop = report, log, events, stop
@@ -144,6 +146,9 @@ class EngagementLoop:
         self.sup = Supervisor.for_link(link.target_timeout_s, link.target_lost_grace_s,
                                        link.target_lost_action, self.mission.max_time_s)
         self.stopper = stopper
+        self.planner = planner  # the global planner's thread (None: no map / disabled)
+        self.step_plan: Plan | None = None  # the plan the last step was given
+        self.plan_logged: Plan | None = None  # the plan last written to the log
         fence = self.mission.geofence
         self.fence = None if fence is None else FenceWatch.of(fence.bounds_m)
         self.link_delay = LinkDelay(period_s)
@@ -286,6 +291,8 @@ class EngagementLoop:
         report.guidance_send_times_s.append(sent_at)
         self.last_send_s = now
         self._score(inp)
+        if self.planner is not None:  # the next plan, off the telemetry-to-setpoint path
+            self.planner.post(PlanRequest(inp.t_s, inp.p_enu_m, inp.estimate, step.nav_mode))
         report.positions_enu.append(inp.p_enu_m)
         report.target_positions_enu.append(est.p_m)
         if self.log:
@@ -308,9 +315,12 @@ class EngagementLoop:
         speed = None if self.fleet is None else self.fleet.speed(
             inp.k, inp.t_s, inp.now_s, inp.p_enu_m, flight, inp.estimate, nav.params,
             self.target.peers())
+        plan = self.step_plan = None if self.planner is None else self.planner.latest()
         step = nav.step(inp.k, inp.t_s, inp.p_enu_m, flight, inp.estimate, v_enu, speed,
-                        inp.extra_stop_s)
+                        inp.extra_stop_s, plan)
         self.report.synchronous_steps += speed is not None
+        modes = self.report.nav_modes
+        modes[step.nav_mode] = modes.get(step.nav_mode, 0) + 1
         self.k += 1
         if step.geofence and self.fence_hit is None:  # braked at the fence: act next tick
             assert self.mission.geofence is not None
@@ -354,7 +364,15 @@ class EngagementLoop:
             "law_mode": step.law_mode, "latency_ms": latency_ms,
             "target_P_diag": None if est.P is None else np.diag(est.P),
             "C_LOS": step.C_LOS, "gated": self.nav.gated, "guard": step.guard_action,
+            "nav_mode": step.nav_mode, "plan_status": step.plan_status,
         }, inp.now_s)
+        plan = self.step_plan
+        if plan is not None and plan is not self.plan_logged:  # each plan once, when first seen
+            self.plan_logged = plan
+            self.log.write({"t": inp.t_s, "plan": {
+                "status": plan.status, "t_s": plan.t_s, "goal": plan.goal_m,
+                "length_m": plan.length_m, "t_go_s": plan.t_go_s,
+                "waypoints": plan.waypoints_m}}, inp.now_s)
 
     async def _request_mode(self, mode: str) -> None:
         """Ask for a mode; a refusal is normal (PX4 without a stream) and retried."""

@@ -76,6 +76,9 @@ class RunReport:
     collisions: int = 0  # contacts of the measured track with occupied cells
     min_clearance_m: float | None = None
     guard_actions: dict[str, int] = field(default_factory=dict)
+    nav_modes: dict[str, int] = field(default_factory=dict)  # guided steps per NavMode
+    # the global planner's thread (companion/daemon/plan_worker.py): None without one
+    planner: dict[str, Any] | None = None
     # why the run ended badly, as "<type>: <message>" (the summary's "error"): the
     # exception of outcome "error", the failure of "takeoff_failed"; None otherwise
     error: str | None = None
@@ -112,6 +115,8 @@ class RunReport:
                 "path_length_m": round(self.path_length_m, 6),
                 "collisions": self.collisions,
                 "min_clearance_m": self.min_clearance_m,
+                "nav_modes": {str(k): int(v) for k, v in self.nav_modes.items()},
+                "planner": self.planner,
             }],
             "link": {
                 "setpoints_sent": self.setpoints_sent,

@@ -23,6 +23,7 @@ from companion.daemon.engagement import EngagementLoop, EventSink
 from companion.daemon.fleet_arrival import FleetArrival
 from companion.daemon.jsonl_log import JsonlLog
 from companion.daemon.link_delay import MAX_LOSS_ASSUMED, SETPOINT_GAP_RISK
+from companion.daemon.plan_worker import PlanWorker
 from companion.daemon.report import RunConfig, RunReport
 from companion.daemon.safe_stop import SafeStop
 from companion.daemon.supervisor import Mode
@@ -32,9 +33,11 @@ from companion.link.pymavlink_backend import PymavlinkVehicleLink
 from companion.mavlink.signing import link_signers
 from companion.navigation.navigator import Navigator, make_estimator
 from companion.navigation.outcomes import FAILSAFE_OUTCOMES, Outcome
+from companion.navigation.planning import planning_rule, replanner_for
 from companion.navigation.scoring import EngagementScore
 from companion.navigation.step import nav_params
 from companion.navigation.world import guard_for, occupancy_for, stop_time_s
+from obstacles.occupancy import OccupancyMap, map_from_decomposition
 
 __all__ = [
     "ARM_TIMEOUT_S",
@@ -110,7 +113,9 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
                       stop_time=stop_time_s(spec) + 2.0 * period,
                       time_budget_s=GUARD_BUDGET_PERIODS * period)
     fence = None if mission.geofence is None else mission.geofence.bounds_m
-    nav = Navigator(nav_params(spec, period, guard=guard, fence_m=fence),
+    planner = _plan_worker(cfg, occ)
+    planning = None if planner is None else planning_rule(mission)
+    nav = Navigator(nav_params(spec, period, guard=guard, fence_m=fence, planning=planning),
                     make_estimator(mission.target.measurement, exact=False))
     report = RunReport(mission, nav.params.law.name, spec.name)
     score = EngagementScore(mission.capture_radius_m, occ, spec.radius_m)
@@ -128,13 +133,15 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
         log.on_degraded = lambda text: events(text, 4)
     stopper = SafeStop(vehicle, events)
     try:
+        if planner is not None:
+            planner.start()
         await target.open()
         await _connect(cfg, vehicle, report, log, loop)
         events(f"vehicle connected ({vehicle.status.autopilot})")
         try:
             if await _take_off(cfg, vehicle, report, events, stopper, stop):
                 await EngagementLoop(cfg, vehicle, target, nav, report, log, events, stop,
-                                     period, fleet, score, stopper).run()
+                                     period, fleet, score, stopper, planner).run()
         except Exception as exc:
             _failed(report, events, exc)
         except BaseException:  # cancelled (Ctrl-C under asyncio.run): hold, then re-raise
@@ -143,8 +150,24 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
         finally:
             await stopper.ensure(report.outcome)
     finally:
+        if planner is not None:
+            planner.close()
+            report.planner = planner.stats.summary()
         await _close(report, vehicle, target, log, loop)
     return report
+
+
+def _plan_worker(cfg: RunConfig, occ: OccupancyMap | None) -> PlanWorker | None:
+    """The global planner's thread for the flown vehicle (None: no map, or
+    ``map.planner.enabled: false``), on a map of its own: the FCL maps are not
+    thread-safe and the loop's guard queries ``occ`` meanwhile. The free space is
+    built here, before anything is sent."""
+    decomp = getattr(occ, "decomposition", None)
+    if occ is None or decomp is None:
+        return None
+    own = map_from_decomposition(decomp)
+    replanner = replanner_for(cfg.mission, cfg.mission.vehicles[cfg.vehicle_index], own)
+    return None if replanner is None else PlanWorker(replanner)
 
 
 async def _close(report: RunReport, vehicle: VehicleLink, target: TargetSource,

@@ -13,6 +13,12 @@ waiting is taken out. A flight then sees the same timing on an idle and on an
 overloaded machine (a 50 Hz loop never misses a period because another process had the
 CPU); a loaded machine only makes it take longer in wall time.
 
+One exception to "only waiting is taken out": while the daemon's global planner is
+planning in its thread (:meth:`companion.daemon.plan_worker.PlanWorker.planning_now`),
+the clock runs on real time (the loop waits for its sockets at most ``BUSY_POLL_S`` at a
+time and the clock moves by the wall time that passed), so a plan costs the flight what
+it would cost on real time instead of arriving seconds of virtual time late.
+
 Only for flights whose every party runs in this loop: a MAVSDK link talks to a
 ``mavsdk_server`` process and a CLI test to ``parnav`` processes, which run on real time
 (the loop would jump ahead of them), so those tests keep ``asyncio.run``.
@@ -26,7 +32,10 @@ import time
 from collections.abc import Coroutine
 from typing import Any, TypeVar
 
+from companion.daemon.plan_worker import PlanWorker
+
 T = TypeVar("T")
+BUSY_POLL_S = 0.002  # the longest real wait while another thread works for the flight
 
 
 class _JumpingSelector:
@@ -38,6 +47,12 @@ class _JumpingSelector:
         self._loop = loop
 
     def select(self, timeout: float | None = None):
+        if PlanWorker.planning_now():  # real time passes while the planner works
+            t0 = time.monotonic()
+            wait = BUSY_POLL_S if timeout is None else min(timeout, BUSY_POLL_S)
+            events = self._selector.select(wait)
+            self._loop.advance(time.monotonic() - t0)
+            return events
         events = self._selector.select(0)
         if events or timeout == 0:
             return events
