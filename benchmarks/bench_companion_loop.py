@@ -10,8 +10,16 @@ and setpoint rate (50, 100 Hz) it flies a short engagement and reports:
 * jitter: standard deviation and p99 of |interval - 1/rate| between setpoints (ms);
 * CPU use of this process (user + system time / wall time while engaged, %).
 
+Two scenarios: ``open`` (no obstacles: the step alone) and ``planning`` (a wall across
+the line of sight with its gap far to one side, so the line of sight stays blocked and
+the daemon's planner thread re-plans at ``map.planner.replan_hz`` = 2 Hz throughout,
+companion/daemon/plan_worker.py); the planning rows also give the plans made, their
+cost p50 / p99 and the steps per mode.
+
 Writes ``benchmarks/results/companion_loop.json`` and ``.md``.
-Goal (issue 3): 100 Hz sustained with p99 latency <= 2 ms for the pymavlink backend.
+Goals: (issue 3) 100 Hz sustained with p99 latency <= 2 ms for the pymavlink backend;
+(issue 15) rate and latency p99 while re-planning unchanged from the open figures
+within noise.
 """
 
 from __future__ import annotations
@@ -51,6 +59,16 @@ target:
   speed: 9.5
   heading: "0.6435 + 0.2*sin(0.2*t)"
 """
+# the wall x = 150..152, y = -150..100, z = 0..120: the gap is y > 100, far off the
+# line of sight (which crosses the wall near y = 110 only after ~ 20 s at 10 m/s)
+PLANNING = MISSION + """
+obstacles:
+  - box: {{center: [151, -25, 60], size: [2, 250, 120]}}
+map:
+  resolution: 2.0
+  bounds: [[-20, -160, 0], [420, 320, 130]]
+"""
+SCENARIOS = {"open": MISSION, "planning": PLANNING}
 
 
 def _free_port() -> int:
@@ -96,7 +114,9 @@ async def _fly(mission_path: Path, backend: str, rate_hz: float, seconds: float)
     sends = np.array(list(report.guidance_send_times_s))
     intervals = np.diff(sends) if len(sends) > 2 else np.array([np.nan])
     dev = np.abs(intervals - 1.0 / rate_hz) * 1e3
+    vehicle = report.summary()["vehicles"][0]
     return {
+        "scenario": "planning" if vehicle["planner"] else "open",
         "backend": backend,
         "rate_target_hz": rate_hz,
         "outcome": report.outcome,
@@ -109,6 +129,8 @@ async def _fly(mission_path: Path, backend: str, rate_hz: float, seconds: float)
                       "p99_abs_dev": round(float(np.percentile(dev, 99)), 3)},
         "cpu_percent": round(100.0 * (cpu1 - cpu0) / (wall1 - wall0), 1),
         "engaged_s": round(report.engaged_s, 2),
+        "planner": vehicle["planner"],
+        "nav_modes": vehicle["nav_modes"],
     }
 
 
@@ -117,24 +139,29 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="engaged time per run")
     ap.add_argument("--backends", default="pymavlink,mavsdk")
     ap.add_argument("--rates", default="50,100")
+    ap.add_argument("--scenarios", default="open,planning",
+                    help="open (no obstacles), planning (re-planning at 2 Hz throughout)")
     args = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "loop_bench.yaml"
-        path.write_text(MISSION.format(max_time=args.seconds + 30))
-        for backend in args.backends.split(","):
-            for rate in (float(r) for r in args.rates.split(",")):
-                row = asyncio.run(_fly(path, backend, rate, args.seconds))
-                rows.append(row)
-                print(json.dumps(row), file=sys.stderr)
-    head = ("| backend | target Hz | achieved Hz | latency p50 / p99 / max (ms) "
-            "| jitter std / p99 (ms) | CPU % |")
-    lines = [head, "|---|---|---|---|---|---|"]
+        for scenario in args.scenarios.split(","):
+            path = Path(tmp) / f"loop_bench_{scenario}.yaml"
+            path.write_text(SCENARIOS[scenario].format(max_time=args.seconds + 30))
+            for backend in args.backends.split(","):
+                for rate in (float(r) for r in args.rates.split(",")):
+                    row = asyncio.run(_fly(path, backend, rate, args.seconds))
+                    rows.append(row)
+                    print(json.dumps(row), file=sys.stderr)
+    head = ("| scenario | backend | target Hz | achieved Hz | latency p50 / p99 / max (ms) "
+            "| jitter std / p99 (ms) | CPU % | plans (cost p50 / p99 ms) |")
+    lines = [head, "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lat, jit = r["latency_ms"], r["jitter_ms"]
-        lines.append(f"| {r['backend']} | {r['rate_target_hz']:.0f} | {r['rate_hz']} | "
-                     f"{lat['p50']} / {lat['p99']} / {lat['max']} | "
-                     f"{jit['std']} / {jit['p99_abs_dev']} | {r['cpu_percent']} |")
+        lat, jit, pl = r["latency_ms"], r["jitter_ms"], r["planner"]
+        plans = "-" if not pl else (f"{pl['plans']} ({pl['time_ms']['p50']} / "
+                                    f"{pl['time_ms']['p99']})")
+        lines.append(f"| {r['scenario']} | {r['backend']} | {r['rate_target_hz']:.0f} | "
+                     f"{r['rate_hz']} | {lat['p50']} / {lat['p99']} / {lat['max']} | "
+                     f"{jit['std']} / {jit['p99_abs_dev']} | {r['cpu_percent']} | {plans} |")
     table = "\n".join(lines)
     machine = {"platform": platform.platform(), "python": platform.python_version(),
                "cpus": os.cpu_count(), "date": dt.datetime.now(dt.UTC).isoformat()}

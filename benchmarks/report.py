@@ -437,17 +437,22 @@ def companion_loop(d: dict[str, Any], sec: Section) -> None:
         "one engaged run: achieved setpoint rate against the requested one, "
         "telemetry-to-setpoint latency and interval jitter as percentiles of the same "
         "run, CPU of the companion process.", ""]
+    sec.summary += [
+        "Scenario `planning`: a wall blocks the line of sight for the whole run, so the "
+        "daemon's planner thread re-plans at 2 Hz throughout (plans made, their cost "
+        "p50 / p99 in ms); `open`: no obstacles.", ""]
     sec.summary += table(
-        ["backend", "requested (Hz)", "achieved (Hz)", "achieved / requested",
-         "latency p50 / p99 / max (ms)", "jitter std / p99 (ms)", "CPU %"],
-        ([cell(r.get("backend")), f(r.get("rate_target_hz"), 0), f(r.get("rate_hz"), 2),
+        ["scenario", "backend", "requested (Hz)", "achieved (Hz)", "achieved / requested",
+         "latency p50 / p99 / max (ms)", "jitter std / p99 (ms)", "CPU %", "plans (ms)"],
+        ([cell(r.get("scenario", "open")), cell(r.get("backend")),
+          f(r.get("rate_target_hz"), 0), f(r.get("rate_hz"), 2),
           pct(ratio(r.get("rate_hz"), r.get("rate_target_hz")), 1),
           " / ".join(f(get(r, "latency_ms", k)) for k in ("p50", "p99", "max")),
           f"{f(get(r, 'jitter_ms', 'std'))} / {f(get(r, 'jitter_ms', 'p99_abs_dev'))}",
-          f(r.get("cpu_percent"), 1)] for r in runs))
+          f(r.get("cpu_percent"), 1), _plans_cell(r.get("planner"))] for r in runs))
     g = COMPANION_GOAL
-    run = next((r for r in runs if r.get("backend") == g["backend"]
-                and r.get("rate_target_hz") == g["rate_hz"]), None)
+    run = _loop_run(runs, "open", g["backend"], g["rate_hz"])
+    _planning_goals(runs, sec)
     goal = (f"{g['backend']} at {g['rate_hz']:.0f} Hz: sustained (>= {pct(g['sustained'])} "
             f"of the requested rate) with p99 latency <= {g['p99_ms']:g} ms")
     if run is None:
@@ -461,6 +466,39 @@ def companion_loop(d: dict[str, Any], sec: Section) -> None:
         sec.headline = (f"{g['backend']} at {g['rate_hz']:.0f} Hz: achieved setpoint rate, "
                         "p99 latency", f"{pct(achieved, 1)}, p99 {f(p99)} ms",
                         f"requested {g['rate_hz']:.0f} Hz")
+
+
+def _plans_cell(planner: Any) -> str:
+    if not planner:
+        return "-"
+    return (f"{planner.get('plans')} ({f(get(planner, 'time_ms', 'p50'), 1)} / "
+            f"{f(get(planner, 'time_ms', 'p99'), 1)})")
+
+
+def _loop_run(runs: list, scenario: str, backend: str, rate_hz: float) -> Any:
+    return next((r for r in runs if r.get("scenario", "open") == scenario
+                 and r.get("backend") == backend and r.get("rate_target_hz") == rate_hz),
+                None)
+
+
+def _planning_goals(runs: list, sec: Section) -> None:
+    """Issue 15: while re-planning at 2 Hz, the rate and the p99 latency of each
+    pymavlink run within noise of the open run at the same rate (rate >= 99 % of it,
+    p99 <= max(1.5 x, + 1 ms))."""
+    for rate in (50.0, 100.0):
+        open_run = _loop_run(runs, "open", "pymavlink", rate)
+        plan_run = _loop_run(runs, "planning", "pymavlink", rate)
+        goal = (f"pymavlink at {rate:.0f} Hz while re-planning at 2 Hz: rate and p99 "
+                "latency within noise of the open run")
+        if open_run is None or plan_run is None:
+            sec.goals.append(Goal(goal, "no such run", None))
+            continue
+        r0, r1 = open_run.get("rate_hz"), plan_run.get("rate_hz")
+        p0, p1 = get(open_run, "latency_ms", "p99"), get(plan_run, "latency_ms", "p99")
+        met = (r1 >= 0.99 * r0 and p1 <= max(1.5 * p0, p0 + 1.0)
+               if all(_num(x) for x in (r0, r1, p0, p1)) else None)
+        sec.goals.append(Goal(goal, f"{f(r1, 2)} Hz vs {f(r0, 2)}, p99 {f(p1)} vs {f(p0)} ms",
+                              met))
 
 
 # ---------------------------------------------------------------- fault matrix
