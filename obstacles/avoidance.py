@@ -82,7 +82,7 @@ LATERAL_WEIGHT = 0.0  # > 0 slides slowly along walls (tried 0.2: more dead ends
 CLEAR_CHECKS = 32  # candidates tried for a step clear ahead, best ranked first
 SAFE_CHECKS = 96  # then for a step that is merely safe
 _MAX_FAN = MAX_FAN  # capsules in a lag fan at most (the inflation grows instead)
-PREFILTER_CHUNKS = (8, 32)  # candidates classified per bulk call: [0, 8), [8, 32), rest
+PREFILTER_CHUNKS = (16,)  # candidates classified per bulk call: [0, 16), then the rest
 
 
 def _point_segment_distance(x: np.ndarray, e: np.ndarray) -> float:

@@ -170,18 +170,17 @@ class GuardPrefilter:
             self.overflows += 1
             return None
         d2 = segments_boxes_min_distance_sq(np.broadcast_to(p, e.shape), e, w, *near)
-        # per capsule: +1 surely free, -1 surely hit, 0 in the band left to FCL
-        state = (d2 > (rad + FCL_SLACK_M + TOL_M) ** 2).astype(np.int8)
-        state -= (d2 < (rad - TOL_M) ** 2) & (rad > TOL_M)
-        if p[2] >= self.floor_m:  # the floor (map.bounds z min): never below it
-            z = e[:, 2] - self.floor_m
-            state = np.where(z < -TOL_M, HIT, np.where(z <= TOL_M, np.minimum(state, 0), state))
-        full = np.ones(K * M, dtype=np.int8)  # invalid slots: free
+        # per capsule: +1 surely free, -1 surely hit (or below the floor, map.bounds z
+        # min, which a vehicle above it never crosses), 0 in the band left to FCL
+        z = e[:, 2] - self.floor_m if p[2] >= self.floor_m else np.full(len(e), np.inf)
+        state = np.where(d2 > (rad + FCL_SLACK_M + TOL_M) ** 2, FREE, UNSURE)
+        state[(d2 < (rad - TOL_M) ** 2) | (z < -TOL_M)] = HIT
+        state[(state == FREE) & (z <= TOL_M)] = UNSURE
+        full = np.full(K * M, FREE)  # the empty slots: free
         full[sel] = state
-        full = full.reshape(K, M)
-        out = np.where(full.min(axis=1) < 0, HIT, np.where(full.min(axis=1) > 0, FREE, UNSURE))
-        out[caps.unsure] = UNSURE
-        n_unsure = int(np.count_nonzero(out == UNSURE))
+        worst = full.reshape(K, M).min(axis=1)  # any hit -> HIT, all free -> FREE
+        worst[caps.unsure] = UNSURE
+        n_unsure = int(np.count_nonzero(worst == UNSURE))
         self.unsure += n_unsure
         self.sure += K - n_unsure
-        return out.astype(np.int8)
+        return worst.astype(np.int8)
