@@ -148,8 +148,10 @@ def _mode_command(params: NavParams, p_V: np.ndarray, target: TargetEstimate,
                   ) -> tuple[np.ndarray, np.ndarray, NavMode]:
     """(command, point the guard ranks toward, mode) of this step: the law's command
     toward the target without a planning rule, else
-    :func:`~companion.navigation.path_mode.choose_mode`'s, a PATH command slowed by
-    :func:`~companion.navigation.path_mode.path_speed_scale` over the guard's reach."""
+    :func:`~companion.navigation.path_mode.choose_mode`'s, slowed (PATH and PARALLEL)
+    by :func:`~companion.navigation.path_mode.path_speed_scale` over the guard's reach:
+    the guard would otherwise refuse it for an obstacle beyond the plan's next turn or
+    beyond the target, and its candidates climb over the map (blank above its bounds)."""
     g = params.guard
     if params.planning is None or g is None:
         return law_cmd, target.p_m, NavMode.PARALLEL
@@ -157,7 +159,7 @@ def _mode_command(params: NavParams, p_V: np.ndarray, target: TargetEstimate,
                          prev_mode, t_s, speed_m_s)
     v_cmd = law_cmd if choice.v_cmd is None else choice.v_cmd
     toward = target.p_m if choice.toward_m is None else choice.toward_m
-    if choice.mode == NavMode.PATH and choice.v_cmd is not None:
+    if choice.mode != NavMode.BRAKE and float(np.linalg.norm(v_cmd)) > 0.0:
         reach = params.Ts + g.stop_time_s(extra_stop_s) + g.ahead_s(params.limits,
                                                                     extra_stop_s)
         v_cmd = v_cmd * path_speed_scale(g.map, g.config.radius_m, p_V, v_cmd, reach,

@@ -128,7 +128,11 @@ def test_every_obstacle_mission_is_intercepted_without_contact():
         assert run.intercepted and run.collisions == 0, (path.name, run.summary())
         assert run.min_clearance_m > 0.5 * mission.map.safety_margin_m, (path.name,
                                                                           run.min_clearance_m)
-        assert sum(run.guard_actions.get(a, 0) for a in ("avoid", "brake")) > 0, path.name
+        # the obstacles are in the way: the guard avoided, or the plan went round them
+        # (map.planner, docs/spec/guidance-math.md §14; with a clean plan the guard may
+        # never have to act)
+        assert (sum(run.guard_actions.get(a, 0) for a in ("avoid", "brake"))
+                + run.nav_modes.get("path", 0)) > 0, path.name
         brute = map_from_decomposition(occ.decomposition, "brute_force")
         assert _sent_steps_touching(res, brute) == [], path.name
 
