@@ -8,24 +8,40 @@ half. :class:`PathPlanner` searches the face graph of
 guard's own FCL swept-sphere query, or lies inside one free cell.
 
 Search. ``scipy.sparse.csgraph.dijkstra`` from the start cell (C speed), bounded by a
-distance ``limit`` (doubled until the goal is settled, at most :data:`MAX_DOUBLINGS`
-times; for an intercept the natural bound ``speed * horizon``), then the corridor
-start -> face-patch centres -> goal (each leg inside one free cell), shortened
-greedily with :func:`segment_free` and its corners rounded with arcs of
-``turn_radius_m`` (``v / M``, the M1/M2 limit) where the arc is free. The search also
-gives the distance to every cell, which :meth:`PathPlanner.plan_intercept` needs. The
-alternative, Lazy Theta* in Python over the same graph
-(:mod:`obstacles.plan_theta`, ``method="theta"``), was compared in
-``benchmarks/results/planning.md``: see there for the figures behind the default.
+distance ``limit`` (x4 until the goal is settled or the start's component is
+exhausted, at most :data:`MAX_DOUBLINGS` times; for an intercept see
+:meth:`PathPlanner._first_hit`), then the corridor start -> face-patch centres -> goal
+(each leg inside one free cell), shortened greedily with :func:`segment_free` and its
+corners rounded with arcs of ``turn_radius_m`` (``v / M``, the M1/M2 limit) where the
+arc is free. The search also gives the distance to every cell, which
+:meth:`PathPlanner.plan_intercept` needs.
+
+Why Dijkstra and not Lazy Theta* (:mod:`obstacles.plan_theta`, ``method="theta"``,
+pure Python over the same graph). ``benchmarks/results/planning.md`` (city maps,
+``plan()`` to 100-200 intercept goals, wall ms p50 / p99 on a loaded 2-core machine):
+1e4 occupied cells at resolution / 4, Dijkstra 19.8 / 33.0 vs Theta* 32.2 / 483.6;
+1e5 at / 4, 54.8 / 141.7 vs 33.3 / 477.5; 1e6 at resolution, 15.2 / 33.9 vs
+9.5 / 84.5. Path length Theta* / Dijkstra: median 1.000, range 0.85-1.13 (each wins
+some). Theta*'s heuristic settles fewer cells, so its median is sometimes lower, but
+its tail is 3-15x Dijkstra's and it gives no distance field; Dijkstra is the default.
 
 Start or goal outside the free space (inside the inflated obstacles): snapped to the
 nearest point of a free cell within ``2 R`` (else ``START_BLOCKED`` /
 ``GOAL_BLOCKED``); the planner never raises on them.
 
-Re-planning: a fresh bounded search per plan, not D* Lite; the benchmark's figures at
-2 Hz (``benchmarks/results/planning.md``) show a fresh search well inside the 50 ms
-goal at 1e5 occupied cells, and a fresh search cannot carry stale state across map or
-target changes.
+Re-planning: a fresh bounded search per plan, not D* Lite. D* Lite searches from the
+goal and repairs after changes, but here the goal (the intercept point) moves on
+every re-plan, which restarts it, and a Python D* Lite would settle cells ~50x slower
+than csgraph. Measured (``planning.md``, one fresh ``plan_intercept`` per engagement
+= one 2 Hz re-plan, load average ~6.5 on 2 cores): 1e5 occupied cells at resolution
+/ 4, p50 89.7 ms, p99 660 ms wall (CPU 35.7 / 262 ms); at resolution, 32.6 / 72.0 ms
+wall (CPU 13.0 / 27.7 ms). The issue's p99 <= 50 ms at 1e5 is missed on wall time
+(met on CPU time at resolution only). The tail is the longest engagements: Dijkstra
+settles every cell within ~1.5x the path length, which on the 1e4 map is the whole
+graph (36k cells, ~45 ms CPU) and grows with the density of cells around buildings;
+a goal-directed search (A* towards the target samples; csgraph has none, it needs a
+compiled search) is the next step. At 2 Hz the budget per re-plan is 500 ms: a
+worker thread keeps up except in that tail at / 4 under this load.
 """
 
 from __future__ import annotations
@@ -33,7 +49,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
@@ -57,7 +73,7 @@ LIMIT_GROWTH = 1.5  # of the intercept search's limit (a regrown search redoes i
 INTERCEPT_STEPS = 400  # time samples of the target over the horizon (at most)
 INTERCEPT_DT_S = 0.1  # finest time sample (a feasibility window shorter than a sample
 # can be missed; the time found is then refined by bisection inside its sample)
-REFINE_STEPS = 12  # bisection steps of the intercept time inside one sample
+REFINE_STEPS = 8  # bisection steps of the intercept time inside one sample
 SNAP_FACTOR = 2.0  # snap start / goal within SNAP_FACTOR * R
 METHODS = ("dijkstra", "theta")
 
@@ -83,7 +99,6 @@ class Plan:
     t_s: float
     t_go_s: float = math.nan
     expanded: int = 0
-    _cum: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
     @property
     def ok(self) -> bool:
@@ -230,10 +245,21 @@ class PathPlanner:
     def plan_intercept(self, start_m: Any, speed_m_s: float,
                        target_at: Callable[[float], np.ndarray], t_s: float,
                        horizon_s: float) -> Plan:
-        """Plan to where the target will be (see the module docstring and the contract):
-        the least time to go ``tau`` in ``(0, horizon_s]`` with ``D(target_at(t_s + tau))
-        <= speed * tau``, ``D`` the path length over free space; else the predicted point
-        at the horizon."""
+        """Plan to where the target will be: the least time to go ``tau`` in
+        ``(0, horizon_s]`` with ``D(target_at(t_s + tau)) <= speed * tau``, ``D`` the
+        path length over free space from ``start_m``; else the predicted point at the
+        horizon (OK if reachable). ``t_go_s`` = planned length / speed (<= tau).
+
+        How (bounded): ``target_at`` is sampled at most ``INTERCEPT_STEPS`` times; one
+        Dijkstra from the start cell gives the cell-centre path length to every sample
+        (an upper bound of the planned length; :meth:`_first_hit` bounds its limit);
+        the first sample within that bound is feasible. Between the first sample the
+        straight-line bound allows and that one, bisection on the planned (shortened)
+        length, then ``REFINE_STEPS`` halvings inside the last sample: at most ~20
+        path constructions. Feasibility is assumed monotone over that bracket (the
+        vehicle is faster than the target); a window narrower than one sample can be
+        missed, and the answer is then a later feasible time, never an infeasible one.
+        """
         start = np.asarray(start_m, dtype=float).reshape(3)
         a = self.snap(start)
         if a is None or not (speed_m_s > 0 and horizon_s > 0):

@@ -162,7 +162,8 @@ def test_intercept_in_empty_space_is_the_straight_line_intercept(seed):
     tau = _straight_intercept(start, v, t0, speed)
     assert plan.ok
     assert plan.t_go_s == pytest.approx(tau, abs=2e-3)
-    assert np.allclose(plan.goal_m, target_at(3.0 + plan.t_go_s), atol=1e-6)
+    # planned to the target at tau, t_go = length / speed <= tau (within the refinement)
+    assert np.linalg.norm(plan.goal_m - target_at(3.0 + tau)) <= np.linalg.norm(v) * 2e-3 + 1e-9
     assert plan.t_s == 3.0 and len(plan.waypoints_m) == 2
 
 
