@@ -46,7 +46,6 @@ worker thread keeps up except in that tail at / 4 under this load.
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -55,6 +54,7 @@ from typing import Any
 
 import numpy as np
 from scipy.sparse import csgraph
+from scipy.spatial import cKDTree
 
 from obstacles.free_space import FreeSpace
 from obstacles.occupancy import OccupancyMap
@@ -69,12 +69,14 @@ from obstacles.plan_path import (
 from obstacles.plan_theta import lazy_theta_star
 
 MAX_DOUBLINGS = 12  # of the Dijkstra distance limit in plan()
-LIMIT_GROWTH = 1.5  # of the intercept search's limit (a regrown search redoes its work)
+LIMIT_START = 1.5  # first intercept search limit, x the straight-line bound
+LIMIT_GROWTH = 1.5  # of the intercept search limit (a regrown search redoes its work)
 INTERCEPT_STEPS = 400  # time samples of the target over the horizon (at most)
 INTERCEPT_DT_S = 0.1  # finest time sample (a feasibility window shorter than a sample
 # can be missed; the time found is then refined by bisection inside its sample)
 REFINE_STEPS = 8  # bisection steps of the intercept time inside one sample
 SNAP_FACTOR = 2.0  # snap start / goal within SNAP_FACTOR * R
+SNAP_SMALL_H_M = 2.0  # cells up to this half diagonal are found by a k-d tree
 METHODS = ("dijkstra", "theta")
 
 __all__ = ["METHODS", "PathPlanner", "Plan", "PlanStatus", "segment_free"]
@@ -146,6 +148,7 @@ class PathPlanner:
         self.turn_radius_m = max(float(turn_radius_m), 0.0)
         self.method = method
         self._cache: tuple[int, float, np.ndarray, np.ndarray] | None = None
+        self._snap: tuple[cKDTree, np.ndarray, np.ndarray] | None = None
         self.last_checks = 0  # segment_free calls of the last plan (benchmark)
 
     # -- free-space helpers ----------------------------------------------------------
@@ -161,14 +164,33 @@ class PathPlanner:
         fs = self.free
         if not fs.n_cells:
             return None
-        g = np.maximum(np.maximum(fs.lo_m - p, 0.0), p - fs.hi_m)
-        d = np.sqrt(np.einsum("ij,ij->i", g, g))
-        k = int(np.argmin(d))
-        if d[k] > SNAP_FACTOR * self.radius_m:
+        reach = SNAP_FACTOR * self.radius_m
+        # candidates: small cells by a k-d tree of centres (a box within ``reach`` has
+        # its centre within ``reach + h``), the few big ones all
+        tree, small, big = self._snap_index()
+        idx = np.concatenate([small[tree.query_ball_point(p, reach + SNAP_SMALL_H_M)]
+                              if len(small) else np.zeros(0, np.int64), big]).astype(np.int64)
+        if not len(idx):
             return None
+        g = np.maximum(np.maximum(fs.lo_m[idx] - p, 0.0), p - fs.hi_m[idx])
+        d = np.sqrt(np.einsum("ij,ij->i", g, g))
+        j = int(np.argmin(d))
+        if d[j] > reach:
+            return None
+        k = int(idx[j])
         eps = 1e-4 * fs.min_cell_m
         q = np.clip(p, fs.lo_m[k] + eps, fs.hi_m[k] - eps)
         return k, q
+
+    def _snap_index(self) -> tuple[cKDTree, np.ndarray, np.ndarray]:
+        """(tree of the small cells' centres, their indices, the big cells' indices)."""
+        if self._snap is None:
+            fs = self.free
+            h = 0.5 * np.linalg.norm(fs.hi_m - fs.lo_m, axis=1)
+            small = np.flatnonzero(h <= SNAP_SMALL_H_M)
+            tree = cKDTree(fs.centres_m[small] if len(small) else np.zeros((1, 3)))
+            self._snap = (tree, small, np.flatnonzero(h > SNAP_SMALL_H_M))
+        return self._snap
 
     def _search(self, s: int, limit: float) -> tuple[np.ndarray, np.ndarray]:
         """Distances (from the centre of cell ``s``) and predecessors, within ``limit``."""
@@ -187,9 +209,11 @@ class PathPlanner:
         while chain[-1] != s:
             chain.append(int(pred[chain[-1]]))
         chain.reverse()
-        pts = [p_s] + [self.free.patch_centre(a, b) for a, b in itertools.pairwise(chain)]
-        pts.append(p_g)
-        return np.array(pts)
+        a, b = np.array(chain[:-1]), np.array(chain[1:])
+        fs = self.free
+        patches = 0.5 * (np.maximum(fs.lo_m[a], fs.lo_m[b]) + np.minimum(fs.hi_m[a],
+                                                                         fs.hi_m[b]))
+        return np.vstack([p_s[None], patches, p_g[None]])
 
     def _finish(self, pts: np.ndarray, t_s: float, expanded: int,
                 speed_m_s: float | None = None) -> Plan:
@@ -317,7 +341,7 @@ class PathPlanner:
         """
         full = float(reach[-1]) + 1e-9
         ok = np.flatnonzero(lower <= reach)
-        limit = full if not len(ok) else min(full, LIMIT_GROWTH * float(lower[ok[0]])
+        limit = full if not len(ok) else min(full, LIMIT_START * float(lower[ok[0]])
                                              + 32.0 * self.free.min_cell_m)
         while True:
             dist, pred = self._search(s, limit)

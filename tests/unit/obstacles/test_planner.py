@@ -216,6 +216,15 @@ def test_blocked_start_and_goal_are_statuses_not_errors():
     assert_free_by_brute_force(plan, d, occupancy, RADIUS_M)
 
 
+def test_a_goal_just_outside_the_map_snaps_to_a_big_cell():
+    _, planner = _empty()
+    plan = planner.plan([0.0, 0.0, 10.0], [61.0, 0.0, 10.0])  # 1 m beyond x = 60
+    assert plan.ok and plan.goal_m[0] == pytest.approx(60.0, abs=1e-3)
+    cell = planner.free.locate(plan.goal_m[None])[0]
+    assert np.linalg.norm(planner.free.hi_m[cell] - planner.free.lo_m[cell]) > 4.0  # big
+    assert planner.plan([0.0, 0.0, 10.0], [64.0, 0.0, 10.0]).status is PlanStatus.GOAL_BLOCKED
+
+
 def test_planner_radius_must_fit_the_free_space():
     _, planner = _empty()
     with pytest.raises(ValueError, match="radius"):
