@@ -11,8 +11,8 @@ speed <= v_max that keeps its clearance can capture earlier, whatever its law.
 How ``D`` is computed (:func:`geodesic_field`):
 
 1. a uniform lattice over the workspace (spacing ``resolution / 2`` by default, bounded
-   to 2e7 nodes by coarsening; :mod:`obstacles.geodesic_lattice` says how and why the
-   workspace is grown and where the floor is);
+   to 2e7 nodes by coarsening; :mod:`obstacles.geodesic_lattice` says why the paths
+   stay inside the workspace);
 2. its free mask: nodes whose *exact* clearance is ``> R - delta``, ``delta = h sqrt(3)``
    (the lattice cell's diagonal; conservative towards a lower bound: every gap the
    vehicle can pass stays open; see :mod:`obstacles.geodesic_lattice`). When
@@ -266,7 +266,7 @@ def geodesic_field(decomp: CellDecomposition, radius_m: float, start_m: Any,
 def _build_field(decomp: CellDecomposition, radius_m: float, s: np.ndarray,
                  spacing_m: float | None, max_points: int) -> GeodesicField:
     t0 = time.perf_counter()
-    lat = choose_lattice(decomp, radius_m, spacing_m, max_points)
+    lat = choose_lattice(decomp, radius_m, spacing_m, max_points, include_m=s)
     blocked = blocked_mask(decomp, lat)
     n = np.asarray(lat.shape)
     f = (s - lat.origin_m) / lat.spacing_m

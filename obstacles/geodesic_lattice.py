@@ -8,13 +8,15 @@ Spacing. ``resolution / 2`` by default. The lattice is bounded to ``max_points``
 marching on the benchmark machine) by growing the spacing 2 % at a time until it fits;
 :class:`Lattice` keeps the spacing asked for and the one used (``coarsened``).
 
-Extent. The workspace (``decomp.bounds_m``) grown by ``pad = R + 2 h`` on the four sides
-and the top, because the space outside the workspace is free (the decomposition holds no
-cell there) and a shortest path may wrap an obstacle that touches a workspace face; the
-bottom is the workspace's floor, the ground the guard never lets the vehicle dive under
-(:mod:`obstacles.avoidance`). A path that leaves the grown box is never shorter than its
-projection onto it (projecting onto a convex set shortens paths, and the grown box's
-faces have clearance > R), so the lattice loses no shortest path.
+Extent. The workspace (``decomp.bounds_m``, the mapped volume), floor included: the
+shortest paths are those of the vehicle's centre *inside* it. The map is blank beyond
+it, the planner (:mod:`obstacles.free_space`) plans inside it, and the missions whose
+walls run from a face of it keep the vehicle in by a geofence; a path round the outside
+of a wall that touches a face is not counted (the field is then the one of a vehicle
+kept inside). The floor is also the ground the guard never lets the vehicle dive under
+(:mod:`obstacles.avoidance`). Points beyond the workspace are reached straight on from
+its faces (:meth:`obstacles.geodesic.GeodesicField.distance_m`). A start outside the
+workspace grows the box to hold it (the space out there is free).
 
 Free mask: exact clearance, conservative threshold (towards a *lower* bound). A node is
 blocked when its exact Euclidean distance to the closed occupied cells is
@@ -34,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -74,19 +77,18 @@ class Lattice:
         return [self.origin_m[a] + np.arange(self.shape[a]) * self.spacing_m for a in range(3)]
 
 
-def _layout(bounds_m: np.ndarray, radius_m: float, h: float
-            ) -> tuple[np.ndarray, tuple[int, int, int]]:
-    pad = radius_m + 2 * h
-    lo = bounds_m[0] - np.array([pad, pad, 0.0])
-    hi = bounds_m[1] + pad
+def _layout(bounds_m: np.ndarray, h: float) -> tuple[np.ndarray, tuple[int, int, int]]:
+    lo, hi = bounds_m[0], bounds_m[1]
     n = np.ceil((hi - lo) / h - 1e-9).astype(np.int64) + 1
     return lo, (int(n[0]), int(n[1]), int(n[2]))
 
 
 def choose_lattice(decomp: CellDecomposition, radius_m: float,
                    spacing_m: float | None = None,
-                   max_points: int = MAX_POINTS) -> Lattice:
-    """The lattice for ``decomp`` and centre clearance ``radius_m`` (see the module doc)."""
+                   max_points: int = MAX_POINTS, include_m: Any = None) -> Lattice:
+    """The lattice for ``decomp`` and centre clearance ``radius_m`` (see the module doc);
+    ``include_m``: a point the lattice must hold too (the start: a vehicle starting
+    outside the mapped workspace, as paper/example4's, which is free out there)."""
     req = decomp.resolution_m / 2 if spacing_m is None else float(spacing_m)
     if not (math.isfinite(req) and req > 0):
         raise ValueError(f"geodesic lattice spacing must be > 0, got {spacing_m!r}")
@@ -94,10 +96,13 @@ def choose_lattice(decomp: CellDecomposition, radius_m: float,
         raise ValueError(f"geodesic clearance radius must be >= 0, got {radius_m!r}")
     if max_points < 8:
         raise ValueError(f"geodesic lattice needs max_points >= 8, got {max_points}")
-    b = decomp.bounds_m
+    b = decomp.bounds_m.copy()
+    if include_m is not None:
+        p = np.asarray(include_m, dtype=float).reshape(3)
+        b = np.stack([np.minimum(b[0], p), np.maximum(b[1], p)])
     h = req
     for _ in range(_MAX_COARSEN):
-        lo, shape = _layout(b, radius_m, h)
+        lo, shape = _layout(b, h)
         if int(np.prod(shape)) <= max_points:
             break
         h *= 1.02

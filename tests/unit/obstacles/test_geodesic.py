@@ -346,3 +346,17 @@ def test_a_lattice_too_coarse_to_block_anything_is_the_straight_line():
     # exact at the nodes; trilinear interpolation of the cone errs high by ~h**2 / (8 d)
     straight = float(np.linalg.norm(GOAL - START))
     assert straight <= d <= straight + 0.05
+
+
+def test_a_start_outside_the_workspace_is_held_and_walls_are_not_rounded_outside():
+    decomp = decompose(WALL, 1.0, bounds_m=WALL_BOUNDS)
+    outside = np.array([-10.0, 2.0, 10.0])  # 10 m before the workspace's x face
+    f = geodesic_field(decomp, R, outside, spacing_m=1.0)
+    assert f.start_free and f.lattice.origin_m[0] <= -10.0
+    assert np.isfinite(f.distance_m([GOAL])[0])
+    # a wall across the whole workspace, from face to face: no way round it inside the
+    # mapped volume (the map is blank outside it, the missions fence it), so inf
+    full = decompose([Box([21.0, 5.0, 15.0], [1.0, 52.0, 32.0])], 1.0, bounds_m=WALL_BOUNDS)
+    g = geodesic_field(full, R, START)
+    assert g.start_free and np.isinf(g.distance_m([GOAL])[0])
+    assert np.isfinite(g.distance_m([[10.0, 20.0, 20.0]])[0])
