@@ -17,13 +17,15 @@ from companion.sim.offline import simulate
 from obstacles.brute_force import capsule_hits
 from obstacles.occupancy import map_from_decomposition
 
-FOREST_ENDGAME = pytest.mark.xfail(strict=True, reason=(
+# a known weak spot, xfailed only in its diagnosed form (no contact, within 5 m of the
+# target at the end): any other failure of the mission fails the test
+FOREST_ENDGAME = (
     "forest_fast: the vehicle reaches the glade (within 3-5 m of the circling target "
     "for 20 s) but the guard's stop capsule (v_max / max_accel = 1.9 s of flight) past "
     "the target meets the trunks round the glade: it brakes at v_min beside a trunk "
-    "until max_time (docs/spec/guidance-math.md §14; the guard's endgame, not the plan)"))
+    "until max_time (docs/spec/guidance-math.md §14; the guard's endgame, not the plan)")
 PLANNED = ("narrow_gap", "u_trap", "window", "maze_two_floor", "urban_canyon",
-           pytest.param("forest_fast", marks=FOREST_ENDGAME), "wall_gap16")
+           "forest_fast", "wall_gap16")
 
 
 @pytest.mark.parametrize("name", PLANNED)
@@ -33,6 +35,9 @@ def test_planned_mission_is_intercepted_without_contact(name: str) -> None:
     occ = occupancy_for(mission)
     res = simulate(mission, occupancy=occ)
     run = res.vehicles[0]
+    if (name == "forest_fast" and not run.intercepted and run.collisions == 0
+            and run.miss_distance_m < 5.0):
+        pytest.xfail(FOREST_ENDGAME)
     assert run.intercepted and run.collisions == 0, (name, run.summary())
     assert run.nav_modes.get("path", 0) > 0 and run.plans > 0, run.summary()
     boxes = map_from_decomposition(occ.decomposition, "brute_force").occupied_boxes
