@@ -4,10 +4,10 @@
 # sitl_harness.worlds.forest_trunks(15, 150, (15, -40), (195, 40), 8.0, (0.3, 0.6), 10.0,
 # keep_out=<the vehicle's initial run and the target's path>,
 # keep_out_m=worlds.CLEARANCE_M), written out. The vehicle flies at 15 m/s from
-# (0, 0, 5); the target circles in a glade at the far side (radius 6 m about (180, 6, 5),
-# 3 m/s), seen through the trunks. The planner's finest cell is 0.5 m: the channels
-# between trunks are wider than 1 m, and at 0.25 m its free space has 630,000 cells
-# (9 s to build here) against 90,000 (1 s).
+# (0, 0, 5); the target circles in a glade at the far side (radius 10 m about
+# (175, 10, 5), 2 m/s), seen through the trunks. The planner's finest cell is 0.5 m:
+# the channels between trunks are wider than 1 m, and at 0.25 m its free space took
+# 8 s to build here (38,000 cells) against 0.9 s (9,000).
 name: forest_fast
 frame: enu
 sample_time: 0.05
@@ -23,10 +23,10 @@ vehicles:
     dynamics: {time_constant: 0.3, max_accel: 8}
     guidance: {law: parallel}
 target:
-  position: [180, 0, 5]
-  speed: 3
+  position: [175, 0, 5]
+  speed: 2
   flight_path_angle: "0"
-  heading: "0.5*t"
+  heading: "0.2*t"
 obstacles:
   - cylinder: {center: [139.7, 25.3, 5], radius: 0.40, height: 10}
   - cylinder: {center: [23.1, 5.7, 5], radius: 0.34, height: 10}
@@ -50,7 +50,6 @@ obstacles:
   - cylinder: {center: [169.3, -38.1, 5], radius: 0.44, height: 10}
   - cylinder: {center: [126.0, -2.0, 5], radius: 0.50, height: 10}
   - cylinder: {center: [51.9, 34.8, 5], radius: 0.60, height: 10}
-  - cylinder: {center: [164.2, 6.8, 5], radius: 0.55, height: 10}
   - cylinder: {center: [65.8, 4.6, 5], radius: 0.45, height: 10}
   - cylinder: {center: [52.7, 13.8, 5], radius: 0.52, height: 10}
   - cylinder: {center: [97.6, 18.0, 5], radius: 0.52, height: 10}
@@ -59,9 +58,11 @@ obstacles:
   - cylinder: {center: [108.5, -12.9, 5], radius: 0.60, height: 10}
   - cylinder: {center: [67.9, 22.5, 5], radius: 0.45, height: 10}
   - cylinder: {center: [117.1, -38.0, 5], radius: 0.54, height: 10}
+  - cylinder: {center: [177.4, 14.8, 5], radius: 0.35, height: 10}
   - cylinder: {center: [50.8, -9.8, 5], radius: 0.35, height: 10}
   - cylinder: {center: [185.6, -4.6, 5], radius: 0.51, height: 10}
   - cylinder: {center: [44.1, 5.9, 5], radius: 0.33, height: 10}
+  - cylinder: {center: [160.9, 1.5, 5], radius: 0.45, height: 10}
   - cylinder: {center: [41.6, 34.2, 5], radius: 0.40, height: 10}
   - cylinder: {center: [188.0, -26.8, 5], radius: 0.40, height: 10}
   - cylinder: {center: [27.3, -4.8, 5], radius: 0.46, height: 10}
@@ -78,11 +79,9 @@ obstacles:
   - cylinder: {center: [80.6, 9.8, 5], radius: 0.44, height: 10}
   - cylinder: {center: [36.9, -15.7, 5], radius: 0.34, height: 10}
   - cylinder: {center: [73.2, 39.2, 5], radius: 0.36, height: 10}
-  - cylinder: {center: [158.4, -5.2, 5], radius: 0.44, height: 10}
   - cylinder: {center: [163.1, -15.6, 5], radius: 0.42, height: 10}
   - cylinder: {center: [149.4, -38.9, 5], radius: 0.40, height: 10}
   - cylinder: {center: [128.0, 18.9, 5], radius: 0.51, height: 10}
-  - cylinder: {center: [179.7, 19.7, 5], radius: 0.49, height: 10}
   - cylinder: {center: [34.8, -39.2, 5], radius: 0.53, height: 10}
   - cylinder: {center: [103.4, -25.9, 5], radius: 0.58, height: 10}
   - cylinder: {center: [60.6, 34.6, 5], radius: 0.48, height: 10}
@@ -90,6 +89,7 @@ obstacles:
   - cylinder: {center: [114.6, -27.8, 5], radius: 0.54, height: 10}
   - cylinder: {center: [103.8, -38.8, 5], radius: 0.46, height: 10}
   - cylinder: {center: [52.9, -27.1, 5], radius: 0.58, height: 10}
+  - cylinder: {center: [152.0, -8.6, 5], radius: 0.36, height: 10}
   - cylinder: {center: [129.6, -38.9, 5], radius: 0.57, height: 10}
   - cylinder: {center: [114.1, -4.9, 5], radius: 0.35, height: 10}
   - cylinder: {center: [30.7, 26.1, 5], radius: 0.33, height: 10}
@@ -106,6 +106,7 @@ obstacles:
   - cylinder: {center: [95.8, -6.6, 5], radius: 0.32, height: 10}
   - cylinder: {center: [35.7, -26.7, 5], radius: 0.39, height: 10}
   - cylinder: {center: [39.4, 16.0, 5], radius: 0.36, height: 10}
+  - cylinder: {center: [177.4, 26.2, 5], radius: 0.53, height: 10}
   - cylinder: {center: [149.3, 4.1, 5], radius: 0.49, height: 10}
   - cylinder: {center: [149.2, 32.2, 5], radius: 0.32, height: 10}
   - cylinder: {center: [176.4, 37.0, 5], radius: 0.57, height: 10}
@@ -124,7 +125,6 @@ obstacles:
   - cylinder: {center: [132.1, -29.8, 5], radius: 0.36, height: 10}
   - cylinder: {center: [111.2, 16.0, 5], radius: 0.57, height: 10}
   - cylinder: {center: [19.2, -12.7, 5], radius: 0.49, height: 10}
-  - cylinder: {center: [171.1, 22.3, 5], radius: 0.58, height: 10}
   - cylinder: {center: [98.9, 31.2, 5], radius: 0.51, height: 10}
   - cylinder: {center: [179.8, -21.7, 5], radius: 0.57, height: 10}
   - cylinder: {center: [73.8, 5.0, 5], radius: 0.35, height: 10}
@@ -135,9 +135,10 @@ obstacles:
   - cylinder: {center: [33.9, 6.0, 5], radius: 0.38, height: 10}
   - cylinder: {center: [136.8, 37.5, 5], radius: 0.35, height: 10}
   - cylinder: {center: [51.3, 22.8, 5], radius: 0.44, height: 10}
+  - cylinder: {center: [164.7, 23.3, 5], radius: 0.60, height: 10}
   - cylinder: {center: [92.3, 10.0, 5], radius: 0.34, height: 10}
   - cylinder: {center: [172.5, -25.1, 5], radius: 0.53, height: 10}
-  - cylinder: {center: [188.0, 13.7, 5], radius: 0.43, height: 10}
+  - cylinder: {center: [191.1, 9.4, 5], radius: 0.32, height: 10}
   - cylinder: {center: [19.7, 15.7, 5], radius: 0.46, height: 10}
   - cylinder: {center: [148.7, 14.5, 5], radius: 0.49, height: 10}
   - cylinder: {center: [132.2, -19.3, 5], radius: 0.42, height: 10}
@@ -146,24 +147,20 @@ obstacles:
   - cylinder: {center: [28.0, -15.0, 5], radius: 0.49, height: 10}
   - cylinder: {center: [70.1, -31.6, 5], radius: 0.32, height: 10}
   - cylinder: {center: [42.3, -8.0, 5], radius: 0.58, height: 10}
-  - cylinder: {center: [161.6, 22.4, 5], radius: 0.57, height: 10}
   - cylinder: {center: [145.5, -3.3, 5], radius: 0.37, height: 10}
   - cylinder: {center: [15.8, -31.1, 5], radius: 0.37, height: 10}
   - cylinder: {center: [70.0, -20.5, 5], radius: 0.44, height: 10}
   - cylinder: {center: [192.7, -36.1, 5], radius: 0.35, height: 10}
   - cylinder: {center: [15.9, 38.5, 5], radius: 0.42, height: 10}
-  - cylinder: {center: [194.2, 3.8, 5], radius: 0.47, height: 10}
   - cylinder: {center: [44.5, -31.3, 5], radius: 0.33, height: 10}
   - cylinder: {center: [129.0, -11.1, 5], radius: 0.36, height: 10}
-  - cylinder: {center: [153.1, -11.6, 5], radius: 0.48, height: 10}
+  - cylinder: {center: [178.9, 6.9, 5], radius: 0.37, height: 10}
   - cylinder: {center: [141.0, -38.3, 5], radius: 0.55, height: 10}
   - cylinder: {center: [82.1, 38.4, 5], radius: 0.45, height: 10}
   - cylinder: {center: [155.0, -27.6, 5], radius: 0.47, height: 10}
-  - cylinder: {center: [172.2, 14.3, 5], radius: 0.30, height: 10}
   - cylinder: {center: [39.5, 24.4, 5], radius: 0.48, height: 10}
   - cylinder: {center: [68.8, -39.6, 5], radius: 0.42, height: 10}
   - cylinder: {center: [165.5, -29.4, 5], radius: 0.43, height: 10}
-  - cylinder: {center: [180.0, 4.8, 5], radius: 0.43, height: 10}
   - cylinder: {center: [68.9, -4.8, 5], radius: 0.32, height: 10}
   - cylinder: {center: [194.3, 38.7, 5], radius: 0.51, height: 10}
   - cylinder: {center: [69.9, 31.3, 5], radius: 0.43, height: 10}
@@ -171,13 +168,16 @@ obstacles:
   - cylinder: {center: [89.4, 2.0, 5], radius: 0.53, height: 10}
   - cylinder: {center: [18.8, -39.1, 5], radius: 0.34, height: 10}
   - cylinder: {center: [123.9, -31.6, 5], radius: 0.45, height: 10}
+  - cylinder: {center: [170.9, 7.1, 5], radius: 0.55, height: 10}
   - cylinder: {center: [104.0, 12.4, 5], radius: 0.45, height: 10}
-  - cylinder: {center: [177.5, 28.5, 5], radius: 0.59, height: 10}
   - cylinder: {center: [93.3, -24.9, 5], radius: 0.47, height: 10}
   - cylinder: {center: [158.1, -37.5, 5], radius: 0.54, height: 10}
   - cylinder: {center: [102.5, 38.9, 5], radius: 0.57, height: 10}
   - cylinder: {center: [113.4, 26.8, 5], radius: 0.56, height: 10}
   - cylinder: {center: [145.0, 39.9, 5], radius: 0.55, height: 10}
+  - cylinder: {center: [87.3, 30.6, 5], radius: 0.57, height: 10}
+  - cylinder: {center: [15.7, -5.3, 5], radius: 0.33, height: 10}
+  - cylinder: {center: [105.6, -5.1, 5], radius: 0.43, height: 10}
 map:
   resolution: 1.0
   bounds: [[-10, -50, 0], [210, 50, 10]]

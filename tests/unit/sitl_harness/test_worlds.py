@@ -215,8 +215,8 @@ def test_the_fast_forest_is_dense_seeded_and_at_speed() -> None:
     dist = np.linalg.norm(c[:, None] - c[None], axis=2) + np.eye(len(c)) * 1e9
     assert dist.min() >= 8.0 - 1e-9
     # the positions are the seeded generator's, as the header says
-    path = worlds.target_positions({"target": {"position": [180, 0, 5], "speed": 3,
-                                               "heading": "0 + 0.5000*t"},
+    path = worlds.target_positions({"target": {"position": [175, 0, 5], "speed": 2,
+                                               "heading": "0 + 0.2000*t"},
                                     "sample_time": 0.05, "max_time": 45})
     assert np.allclose(path, _path(m))
     gen = worlds.forest_trunks(15, 150, (15, -40), (195, 40), 8.0, (0.3, 0.6), 10.0,
