@@ -19,11 +19,11 @@ arc is free. The search also gives the distance to every cell, which
 Why Dijkstra and not Lazy Theta* (:mod:`obstacles.plan_theta`, ``method="theta"``,
 pure Python over the same graph). ``benchmarks/results/planning.md`` (city maps,
 ``plan()`` to 100-200 intercept goals, wall ms p50 / p99 on a loaded 2-core machine):
-1e4 occupied cells at resolution / 4, Dijkstra 19.8 / 33.0 vs Theta* 32.2 / 483.6;
-1e5 at / 4, 54.8 / 141.7 vs 33.3 / 477.5; 1e6 at resolution, 15.2 / 33.9 vs
-9.5 / 84.5. Path length Theta* / Dijkstra: median 1.000, range 0.85-1.13 (each wins
+1e4 occupied cells at resolution / 4, Dijkstra 16.5 / 58.5 vs Theta* 30.1 / 387.4;
+1e5 at / 4, 53.8 / 178.0 vs 37.4 / 534.6; 1e6 at resolution, 21.1 / 55.8 vs
+11.5 / 103.1. Path length Theta* / Dijkstra: median 1.000, range 0.85-1.13 (each wins
 some). Theta*'s heuristic settles fewer cells, so its median is sometimes lower, but
-its tail is 3-15x Dijkstra's and it gives no distance field; Dijkstra is the default.
+its tail is 2-7x Dijkstra's and it gives no distance field; Dijkstra is the default.
 
 Start or goal outside the free space (inside the inflated obstacles): snapped to the
 nearest point of a free cell within ``2 R`` (else ``START_BLOCKED`` /
@@ -33,15 +33,16 @@ Re-planning: a fresh bounded search per plan, not D* Lite. D* Lite searches from
 goal and repairs after changes, but here the goal (the intercept point) moves on
 every re-plan, which restarts it, and a Python D* Lite would settle cells ~50x slower
 than csgraph. Measured (``planning.md``, one fresh ``plan_intercept`` per engagement
-= one 2 Hz re-plan, load average ~6.5 on 2 cores): 1e5 occupied cells at resolution
-/ 4, p50 89.7 ms, p99 660 ms wall (CPU 35.7 / 262 ms); at resolution, 32.6 / 72.0 ms
-wall (CPU 13.0 / 27.7 ms). The issue's p99 <= 50 ms at 1e5 is missed on wall time
-(met on CPU time at resolution only). The tail is the longest engagements: Dijkstra
-settles every cell within ~1.5x the path length, which on the 1e4 map is the whole
-graph (36k cells, ~45 ms CPU) and grows with the density of cells around buildings;
-a goal-directed search (A* towards the target samples; csgraph has none, it needs a
-compiled search) is the next step. At 2 Hz the budget per re-plan is 500 ms: a
-worker thread keeps up except in that tail at / 4 under this load.
+= one 2 Hz re-plan, load average ~6 on 2 cores): 1e5 occupied cells at resolution
+/ 4, p50 77.6 ms, p99 323 ms wall (CPU 33.2 / 115 ms); at resolution, 32.1 / 116 ms
+wall (CPU 12.6 / 37.9 ms); 1e6 at resolution 46.4 / 955 ms wall (CPU 16.0 / 307 ms).
+The issue's p99 <= 50 ms at 1e5 is missed on wall time (met on CPU time at
+resolution only). The tail is the longest engagements: Dijkstra settles every cell
+within ~1.5x the path length, which on the 1e4 map is the whole graph (36k cells,
+~40 ms CPU) and grows with the density of cells around buildings; a goal-directed
+search (A* towards the target samples; csgraph has none, it needs a compiled
+search) is the next step. At 2 Hz the budget per re-plan is 500 ms: a worker thread
+keeps up except in the 1e6 tail under this load.
 """
 
 from __future__ import annotations
