@@ -59,7 +59,8 @@ from guidance.limits import (
     apply_limits_batch,
     at_standstill,
 )
-from obstacles.guard_prefilter import FREE, HIT, MAX_FAN, UNSURE, GuardPrefilter, fan_capsules
+from obstacles.guard_prefilter import MAX_FAN, GuardPrefilter
+from obstacles.guard_search import search_bulk
 from obstacles.occupancy import OccupancyMap
 
 
@@ -82,7 +83,6 @@ LATERAL_WEIGHT = 0.0  # > 0 slides slowly along walls (tried 0.2: more dead ends
 CLEAR_CHECKS = 32  # candidates tried for a step clear ahead, best ranked first
 SAFE_CHECKS = 96  # then for a step that is merely safe
 _MAX_FAN = MAX_FAN  # capsules in a lag fan at most (the inflation grows instead)
-PREFILTER_CHUNKS = (16,)  # candidates classified per bulk call: [0, 16), then the rest
 
 
 def _point_segment_distance(x: np.ndarray, e: np.ndarray) -> float:
@@ -397,75 +397,20 @@ def search_prefiltered(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray,
     scalar way).
 
     The candidates are limited by :func:`guidance.limits.apply_limits_batch` and ranked
-    by :func:`rank_batch`; where two batch scores are within ``1e-9`` of each other the
-    scalar :func:`guidance.limits.apply_limits` and score decide (the twins agree to
-    1e-12, so every other pair is in the scalar order). Each tier's candidates are
-    classified in chunks (:data:`PREFILTER_CHUNKS`) by :mod:`obstacles.guard_prefilter`;
-    an ``UNSURE`` one, and the brake, are checked by :meth:`Guard.step_is_free`. The
-    state returned is always the scalar limiter's."""
-    pf = guard.prefilter
-    assert pf is not None
+    by :func:`rank_batch`; :func:`obstacles.guard_search.search_bulk` walks them in the
+    scalar order (near ties re-ranked by the scalar limiter and score), classifying
+    them in chunks with :mod:`obstacles.guard_prefilter`; an ``UNSURE`` one, and the
+    brake, are checked by :meth:`Guard.step_is_free`. The state returned is always the
+    scalar limiter's."""
     cmds = guard._commands(prev, proposed, limits, Ts, toward)
-    K = len(cmds)
-    one = np.ones(K)
+    one = np.ones(len(cmds))
     batch, _ = apply_limits_batch(FlightBatch(prev.v_m_s * one, prev.mu_rad * one,
                                               prev.varpi_rad * one, prev.turn_sign * one),
                                   cmds, limits, Ts)
     V = batch.velocity
-    exact: dict[int, FlightState] = {}
-
-    def state(i: int) -> FlightState:  # the scalar limiter's candidate i (K: the brake)
-        if i not in exact:
-            exact[i] = apply_limits(prev, cmds[i] if i < K else np.zeros(3), limits, Ts)[0]
-        return exact[i]
-
     score = rank_batch(V, batch.v_m_s, toward, u_prop, guard._side)
-    order = np.argsort(-score, kind="stable")
-    s_sorted = score[order]
-    close = np.abs(np.diff(s_sorted)) <= 1e-9 * np.maximum(1.0, np.abs(s_sorted[1:]))
-    if close.any():
-        rank = _rank_key(guard, toward, u_prop)
-        score = score.copy()
-        for i in np.union1d(order[1:][close], order[:-1][close]).tolist():
-            score[i] = rank(state(i))
-        order = np.argsort(-score, kind="stable")
-    T = Ts + guard.stop_time_s(extra_stop_s)
-    cfg = guard.config
-    best, checked = None, 1
-    for look, budget in tiers:
-        idx = order[:budget].tolist()
-        status = np.full(len(idx), UNSURE, dtype=np.int8)
-        done = 0
-        for pos in range(len(idx) + 1):
-            if time.perf_counter() > deadline:
-                break  # out of time: the brake, uncertified ("trapped")
-            checked += 1
-            if pos == len(idx):
-                brake = state(K)
-                if guard.step_is_free(p_m, v_flown, brake.velocity, Ts, look, extra_stop_s):
-                    best = brake
-                break
-            if pos == done:  # classify the next chunk
-                stop = min(len(idx), next((c for c in PREFILTER_CHUNKS if c > pos), len(idx)))
-                caps = fan_capsules(V[idx[pos:stop]], v_flown, T, look, cfg.radius_m,
-                                    cfg.detection_range_m, cfg.lagged)
-                got = pf.classify(p_m, caps)
-                if got is None and pos == 0 and look == tiers[0][0]:
-                    return None
-                if got is not None:
-                    status[pos:stop] = got
-                done = stop
-            st = int(status[pos])
-            if st == HIT:
-                continue
-            f = state(idx[pos])
-            if st == FREE or guard.step_is_free(p_m, v_flown, f.velocity, Ts, look,
-                                                extra_stop_s):
-                best = f
-                break
-        if best is not None or time.perf_counter() > deadline:
-            break
-    return best, state(K), checked
+    return search_bulk(guard, p_m, v_flown, prev, limits, Ts, cmds, V, score,
+                       _rank_key(guard, toward, u_prop), tiers, extra_stop_s, deadline)
 
 
 def _best_escape(guard: Guard, cands: list[FlightState], p_m: np.ndarray,

@@ -152,6 +152,7 @@ class GuardPrefilter:
         self.sure = 0
         self.unsure = 0
         self.overflows = 0
+        self.last_reach = 0  # candidates the last step's walk got through (cost only)
 
     def classify(self, p_m: np.ndarray, caps: Capsules) -> np.ndarray | None:
         """``FREE`` / ``HIT`` / ``UNSURE`` per candidate (``(K,)`` int8), or ``None`` when

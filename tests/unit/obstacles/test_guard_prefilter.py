@@ -139,9 +139,14 @@ def _random_step(rng: np.random.Generator, occ: object) -> tuple[GuardConfig, di
                        float(rng.choice([-1.0, 0.0, 1.0])))
     prop = FlightState(float(rng.uniform(1, 12)), float(rng.uniform(-0.5, 0.5)),
                        float(rng.uniform(-math.pi, math.pi)))
+    target = p + _unit(rng) * rng.uniform(5, 80)
+    if rng.integers(0, 3) == 0:  # level flight at a level target: candidates tie exactly
+        prev = FlightState(prev.v_m_s, 0.0, prev.varpi_rad, prev.turn_sign)
+        prop = FlightState(prop.v_m_s, 0.0, prop.varpi_rad)
+        target[2] = p[2]
     step = {"p_m": p, "v_flown": prev.velocity + rng.normal(0, 2, 3), "prev": prev,
             "proposed": prop, "limits": limits, "Ts": float(rng.choice([0.05, 0.1])),
-            "target_p_m": p + _unit(rng) * rng.uniform(5, 80)}
+            "target_p_m": target}
     return cfg, step
 
 
