@@ -47,6 +47,7 @@ nav:
       - Departures from the paper: departures.md
       - Estimation and uncertainty: estimation.md
       - Obstacles: obstacles.md
+      - Global planning: planning.md
       - Safety and failsafes: safety.md
       - Campaigns: campaigns.md
       - Examples: examples.md
