@@ -41,8 +41,8 @@ class NavParams:
     # compute the LOS-angle covariance (eqs 39-48 corrected) for the record; guidance
     # does not read it, so runs that keep no record (campaigns) skip it (~17 % of a step)
     los_covariance: bool = True
-    # the two modes (docs/spec/guidance-math.md §14) with a global plan; None (the daemon
-    # today, ``map.planner.enabled: false``): the law's command through the guard alone
+    # the two modes (docs/spec/guidance-math.md §14) with a global plan; None (no map,
+    # ``map.planner.enabled: false``): the law's command through the guard alone
     planning: PlanningRule | None = None
 
 

@@ -13,6 +13,7 @@ from virtual_clock import run_virtual
 
 from companion.cli.run import demo_engagement
 from companion.mission.loader import load_mission
+from obstacles.planner import PlanStatus
 
 OBSTACLES = ROOT / "config" / "missions" / "obstacles"
 # maze_two_floor, urban_canyon and forest_fast are intercepted offline but not yet over
@@ -50,8 +51,7 @@ def test_the_flight_log_records_the_mode_and_every_plan(tmp_path):
     steps = [x for x in lines if "nav_mode" in x]
     plans = [x["plan"] for x in lines if "plan" in x]
     assert steps and {x["nav_mode"] for x in steps} >= {"parallel", "path"}
-    assert all(x["plan_status"] in (None, "ok", "no_path", "start_blocked", "goal_blocked")
-               for x in steps)
+    assert all(x["plan_status"] in (None, *(str(s) for s in PlanStatus)) for x in steps)
     assert plans and all(len(p["waypoints"]) >= 2 for p in plans if p["status"] == "ok")
     assert len(plans) <= report.summary()["vehicles"][0]["planner"]["plans"]
     modes = lines[-1]["summary"]["vehicles"][0]["nav_modes"]

@@ -1,0 +1,167 @@
+"""Planned missions benchmark (issue 15): intercepts, contacts and t / t*_obs offline.
+
+Every obstacle mission in the repository (config/missions/obstacles/*.yaml and the
+paper's Example 4) plus a seeded family of random fields (sitl_harness/worlds.py:
+walls with gaps at random offsets, U-traps, mazes, sphere and cylinder clutter) is
+flown by the offline simulator with the global planner (map.planner defaults) and:
+
+* intercepted or not, and the failsafe that ended a run that was not;
+* contacts checked by brute force from the flown track: every step's segment of the
+  true positions, swept by the body radius, against every occupied cell
+  (:func:`obstacles.brute_force.capsule_hits`), independently of the simulator's own
+  FCL count;
+* t / t*_obs: the intercept time over the obstacle-aware oracle
+  (obstacles/geodesic.py: fast marching over the free space of the vehicle's centre);
+* steps per mode, plans made.
+
+Goals: intercept rate 100 %, contacts 0, median t / t*_obs <= 1.10, worst <= 1.30.
+Outcomes only: the figures do not depend on the machine's speed or load (the runs are
+deterministic), so this benchmark may run beside other work.
+
+Writes ``benchmarks/results/planned_missions.json`` and ``.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import statistics
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from machine import machine_info  # benchmarks/machine.py
+
+from companion.mission.loader import parse_mission_text
+from companion.mission.model import Mission
+from companion.navigation.world import occupancy_for
+from companion.sim.offline import simulate
+from obstacles.brute_force import capsule_hits
+from sitl_harness.worlds import world_family
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = Path(__file__).resolve().parent / "results"
+MISSIONS = ROOT / "config" / "missions"
+GOALS = {"intercept_rate": 1.0, "contacts": 0, "median_ratio": 1.10, "worst_ratio": 1.30}
+
+
+def _brute_contacts(mission: Mission, positions: list[np.ndarray], radius_m: float) -> int:
+    """Steps of the true track whose swept body touches an occupied cell (brute force)."""
+    occ = occupancy_for(mission)
+    if occ is None or len(positions) < 2:
+        return 0
+    boxes = np.asarray(occ.occupied_boxes, dtype=float)
+    return sum(capsule_hits(a, b, radius_m, boxes)
+               for a, b in itertools.pairwise(positions))
+
+
+def _fly(name: str, text: str) -> dict[str, Any]:
+    """One mission: simulate with the planner and the oracle; score by brute force."""
+    path = MISSIONS / name
+    mission = parse_mission_text(text, name, base_dir=path.parent if path.exists() else None)
+    t0 = time.perf_counter()
+    res = simulate(mission, record=True, oracle_obstacles=True)
+    wall = time.perf_counter() - t0
+    v = res.vehicles[0]
+    ratio = (v.time_s / v.oracle_obstacles_time_s
+             if v.intercepted and v.time_s and v.oracle_obstacles_time_s else None)
+    return {
+        "name": name,
+        "intercepted": v.intercepted,
+        "failsafe": None if v.ended is None else str(v.ended),
+        "time_s": v.time_s,
+        "oracle_time_s": v.oracle_time_s,
+        "oracle_obstacles_time_s": v.oracle_obstacles_time_s,
+        "t_over_t_obs": None if ratio is None else round(ratio, 4),
+        "collisions": v.collisions,
+        "contacts_brute_force": _brute_contacts(mission, v.positions_m,
+                                                mission.vehicles[0].radius_m),
+        "min_clearance_m": v.min_clearance_m,
+        "nav_modes": dict(v.nav_modes),
+        "plans": v.plans,
+        "wall_s": round(wall, 2),
+    }
+
+
+def _jobs(n_random: int, seed: int) -> list[tuple[str, str]]:
+    jobs = [(str(p.relative_to(MISSIONS)), p.read_text())
+            for p in sorted((MISSIONS / "obstacles").glob("*.yaml"))]
+    jobs.append(("paper/example4.yaml", (MISSIONS / "paper" / "example4.yaml").read_text()))
+    jobs += [(f"random/{name}", yaml.safe_dump(m, sort_keys=False))
+             for name, m in world_family(n_random, seed)]
+    return jobs
+
+
+def _random(row: dict[str, Any]) -> bool:
+    return str(row["name"]).startswith("random/")
+
+
+def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    ratios = [r["t_over_t_obs"] for r in rows if r["t_over_t_obs"] is not None]
+    return {
+        "runs": len(rows),
+        "intercept_rate": sum(r["intercepted"] for r in rows) / max(len(rows), 1),
+        "contacts_brute_force": sum(r["contacts_brute_force"] for r in rows),
+        "collisions": sum(r["collisions"] for r in rows),
+        "median_ratio": round(statistics.median(ratios), 4) if ratios else None,
+        "worst_ratio": round(max(ratios), 4) if ratios else None,
+        "missed": [r["name"] for r in rows if not r["intercepted"]],
+    }
+
+
+def _markdown(out: dict[str, Any]) -> str:
+    lines = ["# Planned missions (issue 15)", "", f"Machine: {out['machine']}", ""]
+    for group, s in out["summary"].items():
+        lines.append(f"- {group}: {s['runs']} runs, intercept rate "
+                     f"{100 * s['intercept_rate']:.1f} %, contacts (brute force) "
+                     f"{s['contacts_brute_force']}, median t / t*_obs {s['median_ratio']}, "
+                     f"worst {s['worst_ratio']}; missed: {', '.join(s['missed']) or 'none'}")
+    lines += ["", "| mission | intercepted | t (s) | t* (s) | t*_obs (s) | t / t*_obs | "
+              "contacts (brute force) | min clearance (m) | modes | plans |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in out["rows"]:
+        modes = ", ".join(f"{k} {v}" for k, v in sorted(r["nav_modes"].items()))
+        lines.append(f"| {r['name']} | {r['intercepted'] or r['failsafe']} | {r['time_s']} | "
+                     f"{r['oracle_time_s']} | {r['oracle_obstacles_time_s']} | "
+                     f"{r['t_over_t_obs']} | {r['contacts_brute_force']} | "
+                     f"{r['min_clearance_m']} | {modes} | {r['plans']} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--random", type=int, default=100, help="random fields (default 100)")
+    ap.add_argument("--seed", type=int, default=0, help="the family's seed")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    jobs = _jobs(args.random, args.seed)
+    with ProcessPoolExecutor(args.workers) as pool:
+        rows = list(pool.map(_fly, *zip(*jobs, strict=True)))
+    for r in rows:
+        print(json.dumps(r), file=sys.stderr)
+    out = {
+        "machine": machine_info(),
+        "goals": GOALS,
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "summary": {
+            "repository missions": _summary([r for r in rows if not _random(r)]),
+            "random fields": _summary([r for r in rows if _random(r)]),
+            "all": _summary(rows),
+        },
+        "rows": rows,
+    }
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "planned_missions.json").write_text(json.dumps(out, indent=1))
+    (RESULTS / "planned_missions.md").write_text(_markdown(out))
+    print(_markdown(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
