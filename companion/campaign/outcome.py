@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from companion.mission.model import Mission
+from companion.navigation.planning import FreeSpaceCache
 from companion.sim.offline import simulate
 from obstacles.occupancy import OccupancyMap
 
@@ -52,6 +53,10 @@ class VehicleOutcome:
 RunOutcomes = tuple[VehicleOutcome, ...]  # one run: every vehicle's outcome
 
 
+# the planner's free spaces of this process, shared by the runs of one campaign point
+_FREE_SPACES = FreeSpaceCache(max_entries=4)
+
+
 def with_seed(mission: Mission, seed: int) -> Mission:
     """The mission with ``target.measurement.seed`` replaced (nothing else changes)."""
     tg = mission.target
@@ -62,9 +67,11 @@ def fly(mission: Mission, seed: int,
         occupancy: OccupancyMap | None = None) -> tuple[VehicleOutcome, ...]:
     """One run: the offline simulator on ``mission`` with measurement seed ``seed``."""
     # t*_obs too: its geodesic field is kept per map object and start
-    # (obstacles.geodesic.geodesic_field), so a worker's seeds of one point share it
+    # (obstacles.geodesic.geodesic_field), so a worker's seeds of one point share it;
+    # so is the planner's free space (_FREE_SPACES, keyed by the map's decomposition,
+    # which the worker's point cache keeps: companion/campaign/backends.py)
     res = simulate(with_seed(mission, seed), record=False, occupancy=occupancy,
-                   oracle_obstacles=True)
+                   oracle_obstacles=True, free_spaces=_FREE_SPACES)
     return tuple(
         VehicleOutcome(v.name, bool(v.intercepted), v.time_s, float(v.miss_distance_m),
                        v.oracle_time_s, int(v.collisions), v.oracle_obstacles_time_s)
