@@ -34,6 +34,7 @@ TWINS = [
     ("companion.navigation.scoring:EngagementScore",
      "companion.navigation.scoring:EngagementScoreBatch"),
     ("companion.campaign.outcome:fly", "companion.campaign.lockstep:fly_batch"),
+    ("obstacles.avoidance:_rank_key", "obstacles.avoidance:rank_batch"),
 ]
 PACKAGES = ("companion", "guidance", "estimation", "obstacles", "sitl_harness")
 
