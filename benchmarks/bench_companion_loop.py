@@ -59,11 +59,11 @@ target:
   speed: 9.5
   heading: "0.6435 + 0.2*sin(0.2*t)"
 """
-# the wall x = 150..152, y = -150..100, z = 0..120: the gap is y > 100, far off the
-# line of sight (which crosses the wall near y = 110 only after ~ 20 s at 10 m/s)
+# the wall x = 150..152, y = -150..250, z = 0..120 across the line of sight (which meets
+# it near y = 112); the way round is y > 250, more than a run's flight away
 PLANNING = MISSION + """
 obstacles:
-  - box: {{center: [151, -25, 60], size: [2, 250, 120]}}
+  - box: {{center: [151, 50, 60], size: [2, 400, 120]}}
 map:
   resolution: 2.0
   bounds: [[-20, -160, 0], [420, 320, 130]]

@@ -46,7 +46,8 @@ COMPANION_GOAL = {"backend": "pymavlink", "rate_hz": 100.0, "p99_ms": 2.0, "sust
 FAULT_GOAL_RATE = 0.95  # headline faults: intercepts on every mission (benchmarks/faults.py)
 
 # Known suites in report order; any other results file follows, by name.
-ORDER = ("guidance", "estimation", "obstacles", "companion_loop", "faults", "campaign")
+ORDER = ("guidance", "estimation", "obstacles", "companion_loop", "faults", "campaign",
+         "planned_missions", "planning", "guard")
 
 
 # ---------------------------------------------------------------- formatting helpers
@@ -748,9 +749,57 @@ def campaign(d: dict[str, Any], sec: Section) -> None:
             f"({times(d.get('lockstep_speedup_per_cpu'))} per CPU-minute)")
 
 
+# ---------------------------------------------------------------- planned missions
+
+def planned_missions(d: dict[str, Any], sec: Section) -> None:
+    """Issue 15: every obstacle mission and the random family, offline, planner on."""
+    sec.title = "Planned missions (global planner, offline)"
+    groups = d.get("summary") or {}
+    sec.summary += [
+        "Every obstacle mission in the repository and a seeded family of random fields "
+        "(walls with gaps, U-traps, mazes, clutter; `sitl_harness/worlds.py`) flown by the "
+        "offline simulator with the global planner; contacts checked by brute force from "
+        "the flown track; t / t*_obs against the obstacle-aware oracle.", ""]
+    sec.summary += table(
+        ["group", "runs", "intercepts", "contacts (brute force)", "median t / t*_obs",
+         "worst", "missed"],
+        ([cell(name), count(g.get("runs")), pct(g.get("intercept_rate"), 1),
+          cell(g.get("contacts_brute_force")), f(g.get("median_ratio")),
+          f(g.get("worst_ratio")), ", ".join(g.get("missed") or []) or "none"]
+         for name, g in groups.items()))
+    sec.detail += table(
+        ["mission", "intercepted", "t (s)", "t*_obs (s)", "t / t*_obs", "contacts",
+         "plans"],
+        ([cell(r.get("name")), cell(r.get("intercepted") or r.get("failsafe")),
+          f(r.get("time_s"), 2), f(r.get("oracle_obstacles_time_s"), 2),
+          f(r.get("t_over_t_obs")), cell(r.get("contacts_brute_force")),
+          cell(r.get("plans"))] for r in d.get("rows") or []))
+    a = groups.get("all") or {}
+    goals = d.get("goals") or {}
+    rate, contacts = a.get("intercept_rate"), a.get("contacts_brute_force")
+    med, worst = a.get("median_ratio"), a.get("worst_ratio")
+    sec.goals += [
+        Goal("intercept rate 100 % (all runs)", pct(rate, 1),
+             rate >= 1.0 if _num(rate) else None),
+        Goal("contacts 0 (brute force, all runs)", cell(contacts),
+             contacts == 0 if _num(contacts) else None),
+        Goal(f"median t / t*_obs <= {f(goals.get('median_ratio'), 2)}", f(med),
+             med <= goals.get("median_ratio", 1.10) if _num(med) else None),
+        Goal(f"worst t / t*_obs <= {f(goals.get('worst_ratio'), 2)}", f(worst),
+             worst <= goals.get("worst_ratio", 1.30) if _num(worst) else None),
+    ]
+    repo = groups.get("repository missions") or {}
+    sec.headline = (
+        f"{count(a.get('runs'))} obstacle runs (repository missions + random fields): "
+        "intercepts, median t / t*_obs", f"{pct(rate, 1)}, {f(med)}",
+        f"repository missions alone {pct(repo.get('intercept_rate'), 1)}, "
+        f"{f(repo.get('median_ratio'))}")
+
+
 SUITES: dict[str, Callable[[dict[str, Any], Section], None]] = {
     "guidance": guidance, "estimation": estimation, "obstacles": obstacles,
     "companion_loop": companion_loop, "faults": faults, "campaign": campaign,
+    "planned_missions": planned_missions,
 }
 
 
