@@ -112,29 +112,35 @@ def test_property_no_sent_step_touches_and_open_fields_are_crossed(field):
     assert run.intercepted, (obstacles, run.summary(), run.guard_actions)
 
 
-def test_every_obstacle_mission_is_intercepted_without_contact():
+OBSTACLE_MISSIONS = [MISSIONS / "paper" / "example4.yaml",
+                     *sorted((MISSIONS / "obstacles").glob("*.yaml"))]
+
+
+def test_the_obstacle_missions_are_all_there():
+    assert len(OBSTACLE_MISSIONS) >= 12, [p.name for p in OBSTACLE_MISSIONS]
+
+
+# one test per mission, so that pytest-xdist spreads them over the workers
+@pytest.mark.parametrize("path", OBSTACLE_MISSIONS, ids=lambda p: p.stem)
+def test_every_obstacle_mission_is_intercepted_without_contact(path):
     """The shipped obstacle missions (Example 4, wall with a gap, city block, forest,
-    the .bt pillars) in the offline simulator: intercept, zero collisions, a clearance
-    of at least the safety margin's worth kept, and the sent steps free by brute force
-    (map rebuilt with the brute-force backend)."""
-    paths = [MISSIONS / "paper" / "example4.yaml",
-             *sorted((MISSIONS / "obstacles").glob("*.yaml"))]
-    assert len(paths) >= 5
-    for path in paths:
-        mission = load_mission(path)
-        occ = occupancy_for(mission)
-        res = simulate(mission, occupancy=occ)
-        run = res.vehicles[0]
-        assert run.intercepted and run.collisions == 0, (path.name, run.summary())
-        assert run.min_clearance_m > 0.5 * mission.map.safety_margin_m, (path.name,
-                                                                          run.min_clearance_m)
-        # the obstacles are in the way: the guard avoided, or the plan went round them
-        # (map.planner, docs/spec/guidance-math.md §14; with a clean plan the guard may
-        # never have to act)
-        assert (sum(run.guard_actions.get(a, 0) for a in ("avoid", "brake"))
-                + run.nav_modes.get("path", 0)) > 0, path.name
-        brute = map_from_decomposition(occ.decomposition, "brute_force")
-        assert _sent_steps_touching(res, brute) == [], path.name
+    the .bt pillars and issue 15's planned ones) in the offline simulator: intercept,
+    zero collisions, a clearance of at least the safety margin's worth kept, and the
+    sent steps free by brute force (map rebuilt with the brute-force backend)."""
+    mission = load_mission(path)
+    occ = occupancy_for(mission)
+    res = simulate(mission, occupancy=occ)
+    run = res.vehicles[0]
+    assert run.intercepted and run.collisions == 0, (path.name, run.summary())
+    assert run.min_clearance_m > 0.5 * mission.map.safety_margin_m, (path.name,
+                                                                      run.min_clearance_m)
+    # the obstacles are in the way: the guard avoided, or the plan went round them
+    # (map.planner, docs/spec/guidance-math.md §14; with a clean plan the guard may
+    # never have to act)
+    assert (sum(run.guard_actions.get(a, 0) for a in ("avoid", "brake"))
+            + run.nav_modes.get("path", 0)) > 0, path.name
+    brute = map_from_decomposition(occ.decomposition, "brute_force")
+    assert _sent_steps_touching(res, brute) == [], path.name
 
 
 def test_the_guards_time_budget_brakes_rather_than_search_late():
