@@ -24,8 +24,8 @@ from obstacles.occupancy import OccupancyMap
 ARC_SEGMENTS = 8  # chords per rounded corner (at most)
 MAX_SCAN = 64  # chords tried forward from one anchor (bounds the cost on long paths)
 
-__all__ = ["ARC_SEGMENTS", "point_at", "polyline_length", "project", "round_corners",
-           "segment_free", "shorten"]
+__all__ = ["ARC_SEGMENTS", "nearest_point", "point_at", "polyline_length", "project",
+           "round_corners", "segment_free", "shorten"]
 
 
 def segment_free(occupancy: OccupancyMap, p0: Any, p1: Any, radius_m: float) -> bool:
@@ -111,19 +111,26 @@ def round_corners(points: np.ndarray, occupancy: OccupancyMap, radius_m: float,
 
 def project(points: np.ndarray, p_m: Any) -> tuple[float, np.ndarray]:
     """(arc length, cumulative lengths) of the polyline point nearest ``p_m``."""
+    s_m, cum, _ = nearest_point(points, p_m)
+    return s_m, cum
+
+
+def nearest_point(points: np.ndarray, p_m: Any) -> tuple[float, np.ndarray, np.ndarray]:
+    """(arc length, cumulative lengths, the point) of the polyline point nearest ``p_m``
+    (a one-point polyline: that point)."""
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     p = np.asarray(p_m, dtype=float).reshape(3)
     seg = np.diff(pts, axis=0)
     ln = np.linalg.norm(seg, axis=1)
     cum = np.concatenate([[0.0], np.cumsum(ln)])
     if not len(seg):
-        return 0.0, cum
+        return 0.0, cum, pts[0].copy()
     with np.errstate(invalid="ignore", divide="ignore"):
         t = np.where(ln > 0, np.einsum("ij,ij->i", p - pts[:-1], seg) / (ln * ln), 0.0)
     t = np.clip(t, 0.0, 1.0)
     q = pts[:-1] + t[:, None] * seg
     k = int(np.argmin(np.linalg.norm(q - p, axis=1)))
-    return float(cum[k] + t[k] * ln[k]), cum
+    return float(cum[k] + t[k] * ln[k]), cum, q[k]
 
 
 def point_at(points: np.ndarray, cum: np.ndarray, s_m: float) -> np.ndarray:

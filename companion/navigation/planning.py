@@ -33,6 +33,7 @@ from estimation.target_estimate import TargetEstimate
 from obstacles.decomposition import CellDecomposition
 from obstacles.free_space import FreeSpace
 from obstacles.occupancy import OccupancyMap
+from obstacles.plan_path import nearest_point
 from obstacles.planner import PathPlanner, Plan, segment_free
 
 __all__ = [
@@ -60,16 +61,8 @@ def planning_rule(mission: Mission) -> PlanningRule | None:
 
 def distance_to_path_m(waypoints_m: np.ndarray, p_m: np.ndarray) -> float:
     """Distance from ``p_m`` to the polyline ``waypoints_m`` ((m, 3); one point: to it)."""
-    pts = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
-    p = np.asarray(p_m, dtype=float).reshape(3)
-    if len(pts) == 1:
-        return float(np.linalg.norm(p - pts[0]))
-    a, seg = pts[:-1], np.diff(pts, axis=0)
-    ll = np.einsum("ij,ij->i", seg, seg)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = np.where(ll > 0, np.einsum("ij,ij->i", p - a, seg) / ll, 0.0)
-    q = a + np.clip(t, 0.0, 1.0)[:, None] * seg
-    return float(np.min(np.linalg.norm(q - p, axis=1)))
+    _, _, q = nearest_point(waypoints_m, p_m)
+    return float(np.linalg.norm(np.asarray(p_m, dtype=float).reshape(3) - q))
 
 
 def predicted_track(estimate: TargetEstimate, lo_m: np.ndarray,
