@@ -38,10 +38,10 @@ import yaml
 from machine import machine_info  # benchmarks/machine.py
 
 from companion.mission.loader import parse_mission_text
-from companion.mission.model import Mission
 from companion.navigation.world import occupancy_for
 from companion.sim.offline import simulate
 from obstacles.brute_force import capsule_hits
+from obstacles.occupancy import OccupancyMap
 from sitl_harness.worlds import world_family
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,9 +50,9 @@ MISSIONS = ROOT / "config" / "missions"
 GOALS = {"intercept_rate": 1.0, "contacts": 0, "median_ratio": 1.10, "worst_ratio": 1.30}
 
 
-def _brute_contacts(mission: Mission, positions: list[np.ndarray], radius_m: float) -> int:
+def _brute_contacts(occ: OccupancyMap | None, positions: list[np.ndarray],
+                    radius_m: float) -> int:
     """Steps of the true track whose swept body touches an occupied cell (brute force)."""
-    occ = occupancy_for(mission)
     if occ is None or len(positions) < 2:
         return 0
     boxes = np.asarray(occ.occupied_boxes, dtype=float)
@@ -65,7 +65,8 @@ def _fly(name: str, text: str) -> dict[str, Any]:
     path = MISSIONS / name
     mission = parse_mission_text(text, name, base_dir=path.parent if path.exists() else None)
     t0 = time.perf_counter()
-    res = simulate(mission, record=True, oracle_obstacles=True)
+    occ = occupancy_for(mission)  # one map: flown with, then judged against by brute force
+    res = simulate(mission, record=True, occupancy=occ, oracle_obstacles=True)
     wall = time.perf_counter() - t0
     v = res.vehicles[0]
     ratio = (v.time_s / v.oracle_obstacles_time_s
@@ -79,7 +80,7 @@ def _fly(name: str, text: str) -> dict[str, Any]:
         "oracle_obstacles_time_s": v.oracle_obstacles_time_s,
         "t_over_t_obs": None if ratio is None else round(ratio, 4),
         "collisions": v.collisions,
-        "contacts_brute_force": _brute_contacts(mission, v.positions_m,
+        "contacts_brute_force": _brute_contacts(occ, v.positions_m,
                                                 mission.vehicles[0].radius_m),
         "min_clearance_m": v.min_clearance_m,
         "nav_modes": dict(v.nav_modes),
