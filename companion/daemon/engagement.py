@@ -30,7 +30,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -292,7 +292,10 @@ class EngagementLoop:
         self.last_send_s = now
         self._score(inp)
         if self.planner is not None:  # the next plan, off the telemetry-to-setpoint path
-            self.planner.post(PlanRequest(inp.t_s, inp.p_enu_m, inp.estimate, step.nav_mode))
+            # the estimate is stamped on the loop clock, the plan on engagement time:
+            # the planner extrapolates the track from the estimate's stamp
+            at_t = replace(inp.estimate, t_s=inp.t_s)
+            self.planner.post(PlanRequest(inp.t_s, inp.p_enu_m, at_t, step.nav_mode))
         report.positions_enu.append(inp.p_enu_m)
         report.target_positions_enu.append(est.p_m)
         if self.log:

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.mission.model import Mission, PlannerSpec, VehicleSpec
-from companion.navigation.path_mode import NavMode, PlanningRule, segment_goal
+from companion.navigation.path_mode import STALE_PERIODS, NavMode, PlanningRule, segment_goal
 from companion.navigation.world import map_spec
 from estimation.target_estimate import TargetEstimate
 from obstacles.decomposition import CellDecomposition
@@ -137,6 +137,12 @@ class Replanner:
         return 1.0 / self.spec.replan_hz
 
     @property
+    def stale_s(self) -> float:
+        """A plan's staleness bound (docs/spec/guidance-math.md §14); an estimate farther
+        than this from the plan's time is refused by :meth:`replan`."""
+        return STALE_PERIODS * self.period_s
+
+    @property
     def stray_m(self) -> float:
         """Farther than this from the plan's path, the vehicle re-plans at once."""
         return 2.0 * self.radius_m + self.speed_m_s * self.spec.lookahead_s
@@ -172,6 +178,10 @@ class Replanner:
         space ends there, the map is blank beyond (the guard's open faces), so a target
         that leaves the map is planned to where it leaves it, and parallel navigation
         takes over once the segment to that point is clear."""
+        age = t_s - estimate.t_s
+        if not abs(age) <= self.stale_s:  # NaN too: a clock mix-up, not an old estimate
+            raise ValueError(f"target estimate stamped {estimate.t_s:.3f} s for a plan at "
+                             f"{t_s:.3f} s: both must be engagement time")
         target_at = predicted_track(estimate, *self._box)
         plan = self.planner.plan_intercept(np.asarray(p_V, dtype=float), self.speed_m_s,
                                            target_at, t_s, self.spec.horizon_s)

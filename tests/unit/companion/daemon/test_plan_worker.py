@@ -9,6 +9,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from companion.daemon.plan_worker import PlanRequest, PlanWorker
 from companion.mission.model import PlannerSpec
@@ -126,3 +127,28 @@ def test_a_plan_over_budget_is_counted_late() -> None:
     assert w.stats.late == w.stats.plans >= 1
     s = w.stats.summary()
     assert s["plans"] == w.stats.plans and s["time_ms"]["p99"] >= s["time_ms"]["p50"] > 0
+
+
+def test_an_estimate_on_another_clock_is_refused_not_extrapolated() -> None:
+    """The plan's time and the estimate's stamp are both engagement time. An estimate
+    stamped on the loop's monotonic clock (hours away) would extrapolate a moving
+    target by hours and plan to a corner of the map: the re-planner refuses it."""
+    rp = Replanner(PathPlanner(FREE, WALL, R), PlannerSpec(), speed_m_s=10.0, radius_m=R)
+    moving = TargetEstimate(3_600.0, np.array([40.0, 0.0, 15.0]), np.array([0.0, 2.0, 0.0]),
+                            np.zeros(3), None)
+    with pytest.raises(ValueError, match="engagement time"):
+        rp.replan(1.0, np.array([0.0, 0.0, 15.0]), moving)
+    assert rp.plan is None and rp.plans == 0
+
+
+def test_a_moving_target_is_planned_to_on_its_predicted_track() -> None:
+    """The goal is where the target will be when the vehicle gets there: on its track
+    (constant velocity here), ``t_go`` along it, not where it is now."""
+    rp = Replanner(PathPlanner(FREE, WALL, R), PlannerSpec(), speed_m_s=10.0, radius_m=R)
+    v = np.array([0.0, 2.0, 0.0])
+    est = TargetEstimate(4.0, np.array([40.0, 0.0, 15.0]), v, np.zeros(3), None)
+    plan = rp.replan(4.0, np.array([0.0, 0.0, 15.0]), est)
+    assert plan.status == PlanStatus.OK
+    on_track = est.p_m + v * plan.t_go_s
+    assert np.linalg.norm(plan.goal_m - on_track) < 0.5 + 2.0 * 0.5  # a sample's step
+    assert plan.goal_m[1] > 4.0  # it moved on: 2 m/s for over 4 s of flight
