@@ -133,6 +133,9 @@ class GuardConfig:
     time_budget_s: float | None = None
     # check the candidates in bulk (obstacles.guard_prefilter; same decisions, less time)
     prefilter: bool = True
+    # the box ((x, y, z) min, max) the vehicle's centre keeps to besides the map's floor
+    # (the mission's geofence): a vehicle inside never leaves it. None: the floor only
+    keep_in_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.radius_m) and self.radius_m > 0.0):
@@ -157,6 +160,18 @@ class GuardDecision:
         return self.flight.velocity
 
 
+def keep_in_box(bounds_m: Any, keep_in_m: Any | None) -> tuple[np.ndarray, np.ndarray]:
+    """The box ``(lo, hi)`` a guarded vehicle's centre keeps to: the map's floor
+    (``bounds_m`` z min; the other sides open), intersected with ``keep_in_m`` (the
+    geofence) when given."""
+    lo = np.array([-np.inf, -np.inf, float(np.asarray(bounds_m, dtype=float)[0, 2])])
+    hi = np.full(3, np.inf)
+    if keep_in_m is not None:
+        box = np.asarray(keep_in_m, dtype=float)
+        lo, hi = np.maximum(lo, box[0]), np.minimum(hi, box[1])
+    return lo, hi
+
+
 class Guard:
     """The map and a vehicle's :class:`GuardConfig`; :meth:`step` is :func:`guard_step`."""
 
@@ -165,8 +180,9 @@ class Guard:
         self.config = config
         self._sphere = _fibonacci_directions(config.n_sphere)
         self._side: np.ndarray | None = None  # unit direction of the last avoidance
-        self._floor_m = float(np.asarray(occupancy.bounds_m, dtype=float)[0, 2])
-        self.prefilter = GuardPrefilter(occupancy) if config.prefilter else None
+        self._lo, self._hi = keep_in_box(occupancy.bounds_m, config.keep_in_m)
+        self.prefilter = (GuardPrefilter(occupancy, (self._lo, self._hi))
+                          if config.prefilter else None)
 
     def stop_time_s(self, extra_stop_s: float = 0.0) -> float:
         """The stop time of this step: the configured one plus ``extra_stop_s``, what
@@ -221,11 +237,13 @@ class Guard:
         return True
 
     def _in_bounds(self, p_m: np.ndarray) -> bool:
-        """Above the workspace's floor (``map.bounds`` z min, the ground): a vehicle
-        above it never goes below it, where the map knows nothing (a wall standing on
-        the ground is not to be passed underneath). The other faces are open: the
-        map is blank beyond them, as the docs/spec/mission-format.md default bounds intend."""
-        return bool(p_m[2] >= self._floor_m)
+        """Inside the keep-in box (:func:`keep_in_box`): above the workspace's floor
+        (``map.bounds`` z min, the ground), where a vehicle above it never goes (a wall
+        standing on the ground is not to be passed underneath), and inside the geofence
+        when the mission has one. Without a geofence the other faces are open: the map
+        is blank beyond them, as the docs/spec/mission-format.md default bounds intend."""
+        p = np.asarray(p_m, dtype=float)
+        return bool(np.all(p >= self._lo) and np.all(p <= self._hi))
 
     def ahead_s(self, limits: RateLimits, extra_stop_s: float = 0.0) -> float:
         """How far ahead a step should be clear to turn away in time: a quarter turn at

@@ -141,13 +141,18 @@ class GuardPrefilter:
     bulk classification of candidate steps. ``calls`` / ``sure`` / ``unsure`` count
     classified candidates (for the benchmark)."""
 
-    def __init__(self, occupancy: Any, max_boxes: int = MAX_BOXES) -> None:
+    def __init__(self, occupancy: Any, keep_in: tuple[np.ndarray, np.ndarray] | None = None,
+                 max_boxes: int = MAX_BOXES) -> None:
         decomp = getattr(occupancy, "decomposition", None)
         boxes = (decomp.merged_occupied_boxes_m if decomp is not None
                  else occupancy.occupied_boxes)
         self.boxes = BoxSet(boxes)
         self.max_boxes = int(max_boxes)
-        self.floor_m = float(np.asarray(occupancy.bounds_m, dtype=float)[0, 2])
+        floor = float(np.asarray(occupancy.bounds_m, dtype=float)[0, 2])
+        lo, hi = ((np.array([-np.inf, -np.inf, floor]), np.full(3, np.inf))
+                  if keep_in is None else keep_in)
+        self.lo = np.asarray(lo, dtype=float)  # the keep-in box: the floor (and geofence)
+        self.hi = np.asarray(hi, dtype=float)
         self.calls = 0
         self.sure = 0
         self.unsure = 0
@@ -171,9 +176,12 @@ class GuardPrefilter:
             self.overflows += 1
             return None
         d2 = segments_boxes_min_distance_sq(np.broadcast_to(p, e.shape), e, w, *near)
-        # per capsule: +1 surely free, -1 surely hit (or below the floor, map.bounds z
-        # min, which a vehicle above it never crosses), 0 in the band left to FCL
-        z = e[:, 2] - self.floor_m if p[2] >= self.floor_m else np.full(len(e), np.inf)
+        # per capsule: +1 surely free, -1 surely hit (or its end outside the keep-in
+        # box, the floor of map.bounds and the geofence, which a vehicle inside never
+        # leaves), 0 in the band left to FCL; ``z``: the end's depth inside the box
+        inside = bool(np.all(p >= self.lo) and np.all(p <= self.hi))
+        z = (np.minimum(e - self.lo, self.hi - e).min(axis=1) if inside
+             else np.full(len(e), np.inf))
         state = np.where(d2 > (rad + FCL_SLACK_M + TOL_M) ** 2, FREE, UNSURE)
         state[(d2 < (rad - TOL_M) ** 2) | (z < -TOL_M)] = HIT
         state[(state == FREE) & (z <= TOL_M)] = UNSURE

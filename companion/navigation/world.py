@@ -40,7 +40,10 @@ def guard_for(mission: Mission, vehicle: VehicleSpec, occupancy: OccupancyMap | 
 
     ``lagged`` (default: the vehicle model has a lag or an acceleration bound) turns on
     the lag fan; the daemon, flying a real autopilot, always passes True, its
-    response time as ``stop_time`` and a ``time_budget_s`` below its loop period."""
+    response time as ``stop_time`` and a ``time_budget_s`` below its loop period. With
+    a ``geofence`` the guard keeps the vehicle inside it as it keeps it above the
+    floor (its faces are walls: a vehicle inside never gets a setpoint whose swept
+    step, lag and stop margin leave it)."""
     if occupancy is None:
         return None
     spec = map_spec(mission)
@@ -53,8 +56,14 @@ def guard_for(mission: Mission, vehicle: VehicleSpec, occupancy: OccupancyMap | 
         stop_time_s=stop_time_s(vehicle) if stop_time is None else stop_time,
         lagged=lagged,
         time_budget_s=time_budget_s,
+        keep_in_m=None if mission.geofence is None else _box(mission.geofence.bounds_m),
     )
     return Guard(occupancy, cfg)
+
+
+def _box(bounds_m: np.ndarray) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    lo, hi = (tuple(float(x) for x in row) for row in np.asarray(bounds_m, dtype=float))
+    return (lo[0], lo[1], lo[2]), (hi[0], hi[1], hi[2])
 
 
 def body_contact(occupancy: OccupancyMap, radius_m: float, p0_m: np.ndarray,

@@ -90,8 +90,8 @@ def check_sure_answers(pf: GuardPrefilter, classify: Callable, occ: object, brut
                 continue
             ends = [p + caps.ends[k, m] for m in range(caps.ends.shape[1]) if caps.valid[k, m]]
             rads = [caps.radius[k, m] for m in range(caps.ends.shape[1]) if caps.valid[k, m]]
-            above = p[2] >= pf.floor_m
-            below = [above and e[2] < pf.floor_m for e in ends]
+            inside = bool(np.all(p >= pf.lo) and np.all(p <= pf.hi))
+            below = [inside and not (np.all(e >= pf.lo) and np.all(e <= pf.hi)) for e in ends]
             bf = [capsule_hits(p, e, rho + FCL_SLACK_M, brute.occupied_boxes)
                   for e, rho in zip(ends, rads, strict=True)]
             fc = [occ.sweep_hits(p, e, rho) for e, rho in zip(ends, rads, strict=True)]
@@ -105,10 +105,16 @@ def check_sure_answers(pf: GuardPrefilter, classify: Callable, occ: object, brut
     return counts
 
 
+# a geofence-like keep-in box cutting through the field (the guard's walls besides the
+# floor); every candidate leaving it is HIT, those near its faces UNSURE
+KEEP_IN = (np.array([-18.0, -25.0, 3.0]), np.array([22.0, 16.0, 30.0]))
+
+
+@pytest.mark.parametrize("keep_in", [None, KEEP_IN], ids=["floor", "keep-in box"])
 @pytest.mark.parametrize("seed", range(6))
-def test_every_sure_answer_is_right_by_brute_force_and_fcl(seed):
+def test_every_sure_answer_is_right_by_brute_force_and_fcl(seed, keep_in):
     occ, brute = _field(seed)
-    pf = GuardPrefilter(occ)
+    pf = GuardPrefilter(occ, keep_in)
     counts = check_sure_answers(pf, pf.classify, occ, brute, np.random.default_rng(seed), 60)
     assert counts[FREE] > 20 and counts[HIT] > 20  # both answers were exercised
     assert counts[UNSURE] <= 0.05 * sum(counts.values())
@@ -127,10 +133,12 @@ def test_a_prefilter_that_wrongly_says_free_is_caught():
 
 
 def _random_step(rng: np.random.Generator, occ: object) -> tuple[GuardConfig, dict]:
-    """A guard configuration and one step's arguments near the obstacles."""
+    """A guard configuration (a third with a keep-in box) and one step's arguments
+    near the obstacles."""
+    box = None if rng.integers(0, 3) else tuple(tuple(float(x) for x in b) for b in KEEP_IN)
     cfg = GuardConfig(radius_m=1.5, detection_range_m=float(rng.choice([20.0, 30.0])),
                       stop_time_s=float(rng.choice([0.0, 0.3, 0.9])),
-                      lagged=bool(rng.integers(0, 2)))
+                      lagged=bool(rng.integers(0, 2)), keep_in_m=box)
     finite = bool(rng.integers(0, 4))
     limits = RateLimits(0.5, 12.0, 1.0 if finite else math.inf, 1.2 if finite else math.inf)
     p = _point_near(rng, occ, cfg.radius_m)
@@ -160,7 +168,7 @@ def test_the_guard_decides_the_same_with_and_without_the_prefilter():
         guards: dict[tuple, tuple[Guard, Guard]] = {}
         for _ in range(160):
             cfg, step = _random_step(rng, occ)
-            key = (cfg.detection_range_m, cfg.stop_time_s, cfg.lagged)
+            key = (cfg.detection_range_m, cfg.stop_time_s, cfg.lagged, cfg.keep_in_m)
             if key not in guards:
                 guards[key] = (Guard(occ, cfg), Guard(occ, dataclasses.replace(cfg,
                                                                                 prefilter=False)))

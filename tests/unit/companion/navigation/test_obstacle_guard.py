@@ -220,3 +220,35 @@ def test_the_link_delay_enters_the_step_as_an_input():
         assert as_input.guard_action == as_config.guard_action
         np.testing.assert_array_equal(as_input.v_setpoint, as_config.v_setpoint)
     assert step(1.0, 3.0).guard_action != "clear"  # 4 s at 10 m/s reaches the wall
+
+
+def _fenced_wall(fence: bool) -> object:
+    """A wall from the ground to the map's top (z = 20) with a gap beside the line of
+    sight, a lagged vehicle, the reactive guard alone (no planner); with ``fence`` a
+    geofence one metre outside the map (hold)."""
+    m = {"name": "fenced", "sample_time": 0.05, "max_time": 20, "capture_radius": 1.0,
+         "vehicles": [{"name": "v", "position": [0, 0, 10], "speed": 12, "radius": 0.5,
+                       "limits": {"v_min": 0.5, "v_max": 12, "M1": 1.0, "M2": 1.2},
+                       "dynamics": {"time_constant": 0.3, "max_accel": 8},
+                       "guidance": {"law": "parallel"}}],
+         "target": {"position": [90, 0, 10], "speed": 2, "flight_path_angle": "0",
+                    "heading": "0"},
+         "obstacles": [{"box": {"center": [41, -15, 10], "size": [2, 90, 20]}}],
+         "map": {"resolution": 1.0, "bounds": [[-20, -60, 0], [140, 60, 20]],
+                 "safety_margin": 1.0, "detection_range": 30,
+                 "planner": {"enabled": False}}}
+    if fence:
+        m["geofence"] = {"bounds": [[-21, -61, -1], [141, 61, 21]], "action": "hold"}
+    return parse_mission_text(yaml.safe_dump(m), "<fenced>")
+
+
+def test_the_geofence_is_a_wall_to_the_guard():
+    """Without a fence the guard takes the vehicle over the wall, above the map (blank
+    there); with one, whose top is a metre above the map's, it keeps the lagging vehicle
+    inside: no flown position outside, no fence hold, no contact."""
+    open_top = simulate(_fenced_wall(False)).vehicles[0]
+    assert max(s.p_V[2] for s in open_top.steps) > 21.0  # the case the fence must stop
+    run = simulate(_fenced_wall(True)).vehicles[0]
+    top = max(s.p_V[2] for s in run.steps)
+    assert run.ended is None and top < 21.0, (run.ended, top)
+    assert run.collisions == 0 and len(run.steps) > 100
