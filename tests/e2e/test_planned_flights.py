@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from helpers.paths import ROOT
 from virtual_clock import run_virtual
@@ -16,9 +17,9 @@ from companion.mission.loader import load_mission
 from obstacles.planner import PlanStatus
 
 OBSTACLES = ROOT / "config" / "missions" / "obstacles"
-# maze_two_floor, urban_canyon and forest_fast are intercepted offline but not yet over
-# MAVLink (max_time, max_time, geofence_hold with the harness's 0.3 s lag): issue 15 open
-PLANNED = ("narrow_gap", "u_trap", "window", "wall_gap16")
+# the obstacle missions reactive avoidance alone does not solve (issue 15)
+PLANNED = ("narrow_gap", "u_trap", "window", "wall_gap16", "maze_two_floor", "urban_canyon",
+           "forest_fast")
 
 
 @pytest.mark.timeout(1200)
@@ -54,5 +55,14 @@ def test_the_flight_log_records_the_mode_and_every_plan(tmp_path):
     assert all(x["plan_status"] in (None, *(str(s) for s in PlanStatus)) for x in steps)
     assert plans and all(len(p["waypoints"]) >= 2 for p in plans if p["status"] == "ok")
     assert len(plans) <= report.summary()["vehicles"][0]["planner"]["plans"]
+    # each plan's goal is on the target's predicted track: within its speed times the
+    # plan's time to go (and a little for the turn it may make) of where it was then
+    for p in plans:
+        if p["status"] != "ok":
+            continue
+        step = min(steps, key=lambda x: abs(x["t"] - p["t_s"]))
+        reach = float(np.linalg.norm(step["target_v"])) * p["t_go_s"] + 3.0
+        off = float(np.linalg.norm(np.subtract(p["goal"], step["target_est"])))
+        assert off <= reach, (p["t_s"], p["goal"], step["target_est"], reach)
     modes = lines[-1]["summary"]["vehicles"][0]["nav_modes"]
     assert sum(modes.values()) == len(steps) == report.guidance_steps
