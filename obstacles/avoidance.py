@@ -160,18 +160,6 @@ class GuardDecision:
         return self.flight.velocity
 
 
-def keep_in_box(bounds_m: Any, keep_in_m: Any | None) -> tuple[np.ndarray, np.ndarray]:
-    """The box ``(lo, hi)`` a guarded vehicle's centre keeps to: the map's floor
-    (``bounds_m`` z min; the other sides open), intersected with ``keep_in_m`` (the
-    geofence) when given."""
-    lo = np.array([-np.inf, -np.inf, float(np.asarray(bounds_m, dtype=float)[0, 2])])
-    hi = np.full(3, np.inf)
-    if keep_in_m is not None:
-        box = np.asarray(keep_in_m, dtype=float)
-        lo, hi = np.maximum(lo, box[0]), np.minimum(hi, box[1])
-    return lo, hi
-
-
 class Guard:
     """The map and a vehicle's :class:`GuardConfig`; :meth:`step` is :func:`guard_step`."""
 
@@ -180,8 +168,10 @@ class Guard:
         self.config = config
         self._sphere = _fibonacci_directions(config.n_sphere)
         self._side: np.ndarray | None = None  # unit direction of the last avoidance
-        self._lo, self._hi = keep_in_box(occupancy.bounds_m, config.keep_in_m)
-        self.prefilter = (GuardPrefilter(occupancy, (self._lo, self._hi))
+        self._floor_m = float(np.asarray(occupancy.bounds_m, dtype=float)[0, 2])
+        fence = config.keep_in_m
+        self._fence = None if fence is None else np.asarray(fence, dtype=float)
+        self.prefilter = (GuardPrefilter(occupancy, self._fence)
                           if config.prefilter else None)
 
     def stop_time_s(self, extra_stop_s: float = 0.0) -> float:
@@ -205,8 +195,11 @@ class Guard:
         reach_s = T + ahead_s
         if speed * reach_s > cfg.detection_range_m:
             reach_s = max(T, cfg.detection_range_m / speed)
-        inside = self._in_bounds(p_m)
-        if inside and not self._in_bounds(p_m + v_sp * reach_s):
+        inside = self._above_floor(p_m)
+        if inside and not self._above_floor(p_m + v_sp * reach_s):
+            return False
+        fenced = self._in_fence(p_m)
+        if fenced and not self._in_fence(p_m + v_sp * T):
             return False
         if occ.sweep_hits(p_m, p_m + v_sp * reach_s, r):
             return False
@@ -230,20 +223,30 @@ class Guard:
                         gap = max(gap, d1 * d2 / (d1 + d2))
                 infl = r + gap
                 for e in ends[1:]:  # ends[0] is the ray along v_sp, checked above
-                    if inside and not self._in_bounds(p_m + e):
+                    if inside and not self._above_floor(p_m + e):
+                        return False
+                    if fenced and not self._in_fence(p_m + e):
                         return False
                     if occ.sweep_hits(p_m, p_m + e, infl):
                         return False
         return True
 
-    def _in_bounds(self, p_m: np.ndarray) -> bool:
-        """Inside the keep-in box (:func:`keep_in_box`): above the workspace's floor
-        (``map.bounds`` z min, the ground), where a vehicle above it never goes (a wall
-        standing on the ground is not to be passed underneath), and inside the geofence
-        when the mission has one. Without a geofence the other faces are open: the map
-        is blank beyond them, as the docs/spec/mission-format.md default bounds intend."""
-        p = np.asarray(p_m, dtype=float)
-        return bool(np.all(p >= self._lo) and np.all(p <= self._hi))
+    def _above_floor(self, p_m: np.ndarray) -> bool:
+        """Above the workspace's floor (``map.bounds`` z min, the ground): a vehicle
+        above it never goes below it, where the map knows nothing (a wall standing on
+        the ground is not to be passed underneath), for the step and the ray ahead. The
+        other faces of the bounds are open: the map is blank beyond them, as the
+        docs/spec/mission-format.md default bounds intend."""
+        return bool(p_m[2] >= self._floor_m)
+
+    def _in_fence(self, p_m: np.ndarray) -> bool:
+        """Inside the keep-in box (the geofence; always, without one). A vehicle inside
+        it keeps to it for the step and its stop (the swept step, the lag fan and the
+        stop margin, not the ray ahead: at a fence it may stop, not only turn)."""
+        f = self._fence
+        if f is None:
+            return True
+        return bool(np.all(p_m >= f[0]) and np.all(p_m <= f[1]))
 
     def ahead_s(self, limits: RateLimits, extra_stop_s: float = 0.0) -> float:
         """How far ahead a step should be clear to turn away in time: a quarter turn at

@@ -71,6 +71,7 @@ class Capsules:
     radius: np.ndarray
     valid: np.ndarray
     unsure: np.ndarray
+    stops: np.ndarray  # (K, 3): where the ray is at T (the fence's check of the ray)
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
@@ -114,9 +115,10 @@ def fan_capsules(V: np.ndarray, v_flown: np.ndarray, T: float, look: float, r: f
         over = speed * reach > detection_range_m
         reach_k = np.where(over, np.maximum(T, detection_range_m / speed), reach)
     ray = V * reach_k[:, None]
+    stops = V * T
     if not lagged:
         return Capsules(ray[:, None, :], np.full((K, 1), r), np.ones((K, 1), dtype=bool),
-                        np.zeros(K, dtype=bool))
+                        np.zeros(K, dtype=bool), stops)
     dv = np.asarray(v_flown, dtype=float)[None, :] - V
     edge = _norm(dv) * T
     fan = edge > 1e-9
@@ -133,7 +135,7 @@ def fan_capsules(V: np.ndarray, v_flown: np.ndarray, T: float, look: float, r: f
     j = np.arange(M)[None, :]
     valid = (j == 0) | ((j <= n[:, None]) & fan[:, None])
     radius = np.where(j == 0, r, (r + gap)[:, None])
-    return Capsules(fe, radius, valid, unsure)
+    return Capsules(fe, radius, valid, unsure, stops)
 
 
 class GuardPrefilter:
@@ -141,18 +143,16 @@ class GuardPrefilter:
     bulk classification of candidate steps. ``calls`` / ``sure`` / ``unsure`` count
     classified candidates (for the benchmark)."""
 
-    def __init__(self, occupancy: Any, keep_in: tuple[np.ndarray, np.ndarray] | None = None,
+    def __init__(self, occupancy: Any, fence_m: Any | None = None,
                  max_boxes: int = MAX_BOXES) -> None:
         decomp = getattr(occupancy, "decomposition", None)
         boxes = (decomp.merged_occupied_boxes_m if decomp is not None
                  else occupancy.occupied_boxes)
         self.boxes = BoxSet(boxes)
         self.max_boxes = int(max_boxes)
-        floor = float(np.asarray(occupancy.bounds_m, dtype=float)[0, 2])
-        lo, hi = ((np.array([-np.inf, -np.inf, floor]), np.full(3, np.inf))
-                  if keep_in is None else keep_in)
-        self.lo = np.asarray(lo, dtype=float)  # the keep-in box: the floor (and geofence)
-        self.hi = np.asarray(hi, dtype=float)
+        self.floor_m = float(np.asarray(occupancy.bounds_m, dtype=float)[0, 2])
+        # the keep-in box (the geofence), ``(2, 3)``; None: none
+        self.fence_m = None if fence_m is None else np.asarray(fence_m, dtype=float)
         self.calls = 0
         self.sure = 0
         self.unsure = 0
@@ -176,15 +176,23 @@ class GuardPrefilter:
             self.overflows += 1
             return None
         d2 = segments_boxes_min_distance_sq(np.broadcast_to(p, e.shape), e, w, *near)
-        # per capsule: +1 surely free, -1 surely hit (or its end outside the keep-in
-        # box, the floor of map.bounds and the geofence, which a vehicle inside never
-        # leaves), 0 in the band left to FCL; ``z``: the end's depth inside the box
-        inside = bool(np.all(p >= self.lo) and np.all(p <= self.hi))
-        z = (np.minimum(e - self.lo, self.hi - e).min(axis=1) if inside
-             else np.full(len(e), np.inf))
+        # per capsule: +1 surely free, -1 surely hit (or below the floor, map.bounds z
+        # min, which a vehicle above it never crosses; or a fan end outside the fence,
+        # which a vehicle inside it keeps to), 0 in the band left to FCL
+        z = e[:, 2] - self.floor_m if p[2] >= self.floor_m else np.full(len(e), np.inf)
         state = np.where(d2 > (rad + FCL_SLACK_M + TOL_M) ** 2, FREE, UNSURE)
         state[(d2 < (rad - TOL_M) ** 2) | (z < -TOL_M)] = HIT
         state[(state == FREE) & (z <= TOL_M)] = UNSURE
+        f = self.fence_m
+        if f is not None and bool(np.all(p >= f[0]) and np.all(p <= f[1])):
+            # the fence holds for the step and its stop: the fan ends, and the ray at T
+            # (not at its reach); the fence is a box, so a point is surely in or out
+            ends = p + caps.ends.copy()
+            ends[:, 0] = p + caps.stops
+            pts = ends.reshape(-1, 3)[sel]
+            depth = np.minimum(pts - f[0], f[1] - pts).min(axis=1)
+            state[depth < -TOL_M] = HIT
+            state[(state == FREE) & (depth <= TOL_M)] = UNSURE
         full = np.full(K * M, FREE)  # the empty slots: free
         full[sel] = state
         worst = full.reshape(K, M).min(axis=1)  # any hit -> HIT, all free -> FREE

@@ -66,6 +66,10 @@ def _unit(rng: np.random.Generator) -> np.ndarray:
     return u / np.linalg.norm(u)
 
 
+def _in(p: np.ndarray, box: np.ndarray) -> bool:
+    return bool(np.all(p >= box[0]) and np.all(p <= box[1]))
+
+
 def check_sure_answers(pf: GuardPrefilter, classify: Callable, occ: object, brute: object,
                        rng: np.random.Generator, n: int) -> dict[int, int]:
     """Classify ``n`` random candidate sets near the obstacles and check every sure
@@ -90,8 +94,11 @@ def check_sure_answers(pf: GuardPrefilter, classify: Callable, occ: object, brut
                 continue
             ends = [p + caps.ends[k, m] for m in range(caps.ends.shape[1]) if caps.valid[k, m]]
             rads = [caps.radius[k, m] for m in range(caps.ends.shape[1]) if caps.valid[k, m]]
-            inside = bool(np.all(p >= pf.lo) and np.all(p <= pf.hi))
-            below = [inside and not (np.all(e >= pf.lo) and np.all(e <= pf.hi)) for e in ends]
+            above = p[2] >= pf.floor_m
+            below = [above and e[2] < pf.floor_m for e in ends]
+            if pf.fence_m is not None and _in(p, pf.fence_m):  # the ray at T, the fan ends
+                stops = [p + V[k] * T, *ends[1:]]
+                below = [b or not _in(e, pf.fence_m) for b, e in zip(below, stops, strict=True)]
             bf = [capsule_hits(p, e, rho + FCL_SLACK_M, brute.occupied_boxes)
                   for e, rho in zip(ends, rads, strict=True)]
             fc = [occ.sweep_hits(p, e, rho) for e, rho in zip(ends, rads, strict=True)]
@@ -105,12 +112,12 @@ def check_sure_answers(pf: GuardPrefilter, classify: Callable, occ: object, brut
     return counts
 
 
-# a geofence-like keep-in box cutting through the field (the guard's walls besides the
-# floor); every candidate leaving it is HIT, those near its faces UNSURE
-KEEP_IN = (np.array([-18.0, -25.0, 3.0]), np.array([22.0, 16.0, 30.0]))
+# a geofence cutting through the field (a wall to the guard besides the floor, for the
+# step and its stop): a fan end beyond it is HIT, the ray beyond it or near it UNSURE
+KEEP_IN = np.array([[-18.0, -25.0, 3.0], [22.0, 16.0, 30.0]])
 
 
-@pytest.mark.parametrize("keep_in", [None, KEEP_IN], ids=["floor", "keep-in box"])
+@pytest.mark.parametrize("keep_in", [None, KEEP_IN], ids=["floor", "fence"])
 @pytest.mark.parametrize("seed", range(6))
 def test_every_sure_answer_is_right_by_brute_force_and_fcl(seed, keep_in):
     occ, brute = _field(seed)
