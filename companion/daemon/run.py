@@ -218,8 +218,9 @@ async def _take_off(cfg: RunConfig, vehicle: VehicleLink, report: RunReport,
 
     The altitude is checked before anything is sent. A failure (refusal, timeout,
     exception, a stop request) after arming disarms a vehicle still on the ground
-    that the companion armed, else commands the hold; outcome ``takeoff_failed``
-    (``stopped_by_signal`` for a stop), ``RunReport.error`` says why."""
+    that the companion armed, else (or when the disarm is refused) commands the hold;
+    outcome ``takeoff_failed`` (``stopped_by_signal`` for a stop), ``RunReport.error``
+    says why."""
     alt = cfg.takeoff_alt_m
     if alt is None or not vehicle.status.landed:
         return True
@@ -245,9 +246,10 @@ async def _take_off(cfg: RunConfig, vehicle: VehicleLink, report: RunReport,
     status = vehicle.status
     if not status.armed:
         stopper.settled("not armed")
-    elif status.landed and not armed_before:
-        await stopper.disarm()
-    else:
+    elif not (status.landed and not armed_before and await stopper.disarm()):
+        # in the air, armed by someone else, or the disarm refused: the take-off began
+        # (its command was on the wire when the stop came) and the vehicle left the
+        # ground meanwhile; the hold, as at every other end
         await stopper.command(Mode.HOLD)
     return False
 
