@@ -3,6 +3,8 @@ the SITL harness, whose own contact monitor (the truth) must see zero contacts."
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from helpers.paths import ROOT
@@ -40,8 +42,13 @@ def test_example4_over_mavlink_zero_contacts(tmp_path):
 @pytest.mark.timeout(900)
 def test_wall_gap_over_mavlink_zero_contacts(tmp_path):
     """A wall with one gap, with the harness's default airframe (0.3 s lag, 8 m/s^2):
-    the daemon's lag-aware guard finds the gap without touching the wall."""
+    the daemon's lag-aware guard finds the gap without touching the wall. The guard
+    alone (``map.planner.enabled: false``): with the planner the plan leads through the
+    gap and the guard need not act (tests/e2e/test_planned_flights.py)."""
     mission = load_mission(MISSIONS / "obstacles" / "wall_gap.yaml")
+    assert mission.map is not None
+    mission = dataclasses.replace(mission, map=dataclasses.replace(
+        mission.map, planner=dataclasses.replace(mission.map.planner, enabled=False)))
     # lock-step clock (tests/e2e/virtual_clock.py): the guard's decisions come at 50 Hz
     # whatever the machine's load (on real time a starved loop touched the wall)
     report, harness = run_virtual(demo_engagement(mission), 200.0)
