@@ -121,6 +121,42 @@ class Plan:
         return float(cum[-1] - s)
 
 
+class _Reaim:
+    """The cheap feasibility test of the intercept time's bisection: the plan to a
+    later sample with its last leg re-aimed, from its last waypoint before the goal to
+    the target at ``tau`` (one snap and one :func:`segment_free` instead of a search,
+    a shortening and a rounding). A re-aimed path is a valid plan (every segment free),
+    so a time it finds feasible is feasible; one it refuses may still be feasible by
+    another route, and the time found is then later, never infeasible."""
+
+    def __init__(self, planner: PathPlanner, base: Plan, target_at: Callable[[float],
+                 np.ndarray], t_s: float, speed_m_s: float) -> None:
+        self.planner, self.target_at = planner, target_at
+        self.t_s, self.speed_m_s = t_s, speed_m_s
+        w = base.waypoints_m
+        self.head = w[:-1]
+        self.anchor = w[-2]
+        self.head_m = polyline_length(self.head)
+        self.expanded = base.expanded
+        self.used = False
+
+    def __call__(self, tau: float) -> Plan | None:
+        b = self.planner.snap(np.asarray(self.target_at(self.t_s + tau), dtype=float))
+        if b is None:
+            return None
+        g = b[1]
+        length = self.head_m + float(np.linalg.norm(g - self.anchor))
+        if length > self.speed_m_s * tau:
+            return None
+        pl = self.planner
+        if not segment_free(pl.occupancy, self.anchor, g, pl.radius_m):
+            return None
+        self.used = True
+        pts = np.vstack([self.head, g[None]])
+        return Plan(PlanStatus.OK, pts, g.copy(), length, self.t_s, length / self.speed_m_s,
+                    self.expanded)
+
+
 def _failed(status: PlanStatus, start: np.ndarray, goal: np.ndarray, t_s: float,
             expanded: int = 0) -> Plan:
     return Plan(status, start.reshape(1, 3).copy(), goal.copy(), math.inf, t_s,
@@ -278,12 +314,18 @@ class PathPlanner:
         How (bounded): ``target_at`` is sampled at most ``INTERCEPT_STEPS`` times; one
         Dijkstra from the start cell gives the cell-centre path length to every sample
         (an upper bound of the planned length; :meth:`_first_hit` bounds its limit);
-        the first sample within that bound is feasible. Between the first sample the
-        straight-line bound allows and that one, bisection on the planned (shortened)
-        length, then ``REFINE_STEPS`` halvings inside the last sample: at most ~20
-        path constructions. Feasibility is assumed monotone over that bracket (the
-        vehicle is faster than the target); a window narrower than one sample can be
-        missed, and the answer is then a later feasible time, never an infeasible one.
+        the first sample within that bound is feasible, and its path is built (search,
+        corridor, shortening, corners). Between the first sample the straight-line
+        bound allows and that one, bisection, then ``REFINE_STEPS`` halvings inside the
+        last sample, each test the cheap one of :class:`_Reaim` (that path with its
+        last leg re-aimed at the earlier target point: a snap and one segment check);
+        the time found gets one more full construction, kept when it is shorter. Two
+        constructions instead of ~20 (the bisection was three quarters of a plan's time,
+        profiled on narrow_gap).
+        Feasibility is assumed monotone over that bracket (the vehicle is faster than
+        the target); a window narrower than one sample, or one only another route
+        reaches, can be missed, and the answer is then a later feasible time, never an
+        infeasible one.
         """
         start = np.asarray(start_m, dtype=float).reshape(3)
         a = self.snap(start)
@@ -309,10 +351,13 @@ class PathPlanner:
             return pl if pl.ok and pl.length_m <= speed_m_s * tau else None
 
         best = feasible(float(taus[hi]))
+        if best is None:  # the shortened path was longer than the bound (cannot happen)
+            return self._to_point(q[hi], s, p_s, pred, dist, t_s, expanded, speed_m_s)
         t_hi = float(taus[hi])
-        while hi - lo > 1:  # bisection over the samples, on the planned length
+        reaim = _Reaim(self, best, target_at, t_s, speed_m_s)
+        while hi - lo > 1:  # bisection over the samples, on the re-aimed length
             mid = (lo + hi) // 2
-            pl = feasible(float(taus[mid]))
+            pl = reaim(float(taus[mid]))
             if pl is None:
                 lo = mid
             else:
@@ -320,13 +365,15 @@ class PathPlanner:
         t_lo = float(taus[lo]) if lo >= 0 else 0.0
         for _ in range(REFINE_STEPS):  # inside the last sample
             mid_t = 0.5 * (t_lo + t_hi)
-            pl = feasible(mid_t)
+            pl = reaim(mid_t)
             if pl is None:
                 t_lo = mid_t
             else:
                 t_hi, best = mid_t, pl
-        if best is None:  # the shortened path was longer than the bound (cannot happen)
-            return self._to_point(q[hi], s, p_s, pred, dist, t_s, expanded, speed_m_s)
+        if reaim.used:  # one full construction to the time found (rounded, shortened)
+            full = feasible(t_hi)
+            if full is not None and full.length_m <= best.length_m:
+                best = full
         return best
 
     def _first_hit(self, s: int, p_s: np.ndarray, q: np.ndarray, reach: np.ndarray,
