@@ -239,6 +239,14 @@ class Guard:
         docs/spec/mission-format.md default bounds intend."""
         return bool(p_m[2] >= self._floor_m)
 
+    def keep_in_depth(self, p_m: np.ndarray) -> float:
+        """How far ``p_m`` is inside the floor and the fence (m; negative outside)."""
+        d = float(p_m[2]) - self._floor_m
+        f = self._fence
+        if f is not None:
+            d = min(d, float(np.min(p_m - f[0])), float(np.min(f[1] - p_m)))
+        return d
+
     def _in_fence(self, p_m: np.ndarray) -> bool:
         """Inside the keep-in box (the geofence; always, without one). A vehicle inside
         it keeps to it for the step and its stop (the swept step, the lag fan and the
@@ -338,7 +346,8 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
         cands = guard._candidates(prev, proposed, limits, Ts, toward)
         best = _best_escape(guard, cands, p_m, toward, Ts, deadline)
         if best is None:
-            return GuardDecision(cands[-1], GuardAction.TRAPPED, 1 + len(cands))
+            return GuardDecision(_kept_in(guard, p_m, prev, cands[-1], limits, Ts,
+                                          extra_stop_s), GuardAction.TRAPPED, 1 + len(cands))
         return GuardDecision(best, GuardAction.ESCAPE, 1 + len(cands))
     # the best CLEAR_CHECKS candidates must be clear ahead, else the best SAFE_CHECKS
     # merely safe (a bounded cost per step: the daemon's loop), else the brake
@@ -353,7 +362,32 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
     if best is not None:
         guard._side = best.velocity / max(best.v_m_s, 1e-12)
         return GuardDecision(best, GuardAction.AVOID, checked)
-    return GuardDecision(brake, GuardAction.TRAPPED, checked)
+    return GuardDecision(_kept_in(guard, p_m, prev, brake, limits, Ts, extra_stop_s),
+                         GuardAction.TRAPPED, checked)
+
+
+def _kept_in(guard: Guard, p_m: np.ndarray, prev: FlightState, brake: FlightState,
+             limits: RateLimits, Ts: float, extra_stop_s: float) -> FlightState:
+    """The trapped brake (``v_min`` along the heading, eq 3), turned away from the
+    floor and the fence when its stop would cross them: of the brake-speed commands
+    along the axes and the guard's sphere of directions, limited by eq 3 from
+    ``prev``, the one whose stop point lies deepest inside. Without this a vehicle
+    trapped heading down crept under the floor at ``v_min``, and one trapped heading
+    at the fence crept into it (the fence action ended the run)."""
+    T = Ts + guard.stop_time_s(extra_stop_s)
+    p = np.asarray(p_m, dtype=float)
+    here = guard.keep_in_depth(p)
+
+    def depth(fs: FlightState) -> float:
+        return guard.keep_in_depth(p + fs.velocity * T)
+
+    if depth(brake) >= min(here, 0.0):
+        return brake
+    speed = max(brake.v_m_s, 1e-9)
+    dirs = np.vstack([np.eye(3), -np.eye(3), guard._sphere])
+    turned = [apply_limits(prev, speed * u, limits, Ts)[0] for u in dirs]
+    best = max(turned, key=depth)
+    return best if depth(best) > depth(brake) else brake
 
 
 def _rank_key(guard: Guard, toward: np.ndarray, u_prop: np.ndarray

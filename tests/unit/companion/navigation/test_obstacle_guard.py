@@ -252,3 +252,37 @@ def test_the_geofence_is_a_wall_to_the_guard():
     top = max(s.p_V[2] for s in run.steps)
     assert run.ended is None and top < 21.0, (run.ended, top)
     assert run.collisions == 0 and len(run.steps) > 100
+
+
+@pytest.mark.parametrize("down", [True, False], ids=["at the floor", "at the fence"])
+def test_a_trapped_brake_turns_away_from_the_floor_and_the_fence(down):
+    """The trapped brake is ``v_min`` along the heading (eq 3). Trapped (budget 0: no
+    search) while heading down at the floor, or up at the fence's top, it turns away
+    within the rate limits (at ``v_min`` eq 3 leaves the angles free) until the step is
+    clear, and never crosses;
+    held along the heading, the same 60 steps (1.5 m at v_min) would have crossed."""
+    from dataclasses import replace
+
+    from companion.navigation.world import guard_for
+    from guidance.limits import FlightState
+
+    mission = _fenced_wall(True)  # floor z = 0, fence top z = 21
+    spec = mission.vehicles[0]
+    guard = guard_for(mission, spec, occupancy_for(mission))
+    guard.config = replace(guard.config, time_budget_s=0.0)
+    Ts, target = 0.05, np.array([90.0, 0.0, 10.0])
+    p = np.array([0.0, 0.0, 1.0 if down else 20.0])
+    prev = FlightState.from_velocity(np.array([0.0, 0.0, -0.5 if down else 0.5]))
+    zs: list[float] = []
+    actions: set[str] = set()
+    for _ in range(60):
+        out = guard.step(p, prev.velocity, prev, prev, spec.limits, Ts, target)
+        actions.add(out.action)
+        if out.action == "trapped":
+            assert out.flight.v_m_s == pytest.approx(spec.limits.v_min_m_s, rel=1e-3)
+        prev = out.flight
+        p = p + Ts * prev.velocity
+        zs.append(p[2])
+    assert (min(zs) > 0.0) if down else (max(zs) < 21.0), (min(zs), max(zs))
+    assert "trapped" in actions
+    assert (prev.velocity[2] if down else -prev.velocity[2]) > 0.0  # it turned away
