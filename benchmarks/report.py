@@ -47,7 +47,7 @@ FAULT_GOAL_RATE = 0.95  # headline faults: intercepts on every mission (benchmar
 
 # Known suites in report order; any other results file follows, by name.
 ORDER = ("guidance", "estimation", "obstacles", "companion_loop", "faults", "campaign",
-         "planned_missions", "planning", "guard")
+         "campaign_obstacles", "planned_missions", "planning", "guard")
 
 
 # ---------------------------------------------------------------- formatting helpers
@@ -749,6 +749,63 @@ def campaign(d: dict[str, Any], sec: Section) -> None:
             f"({times(d.get('lockstep_speedup_per_cpu'))} per CPU-minute)")
 
 
+def campaign_obstacles(d: dict[str, Any], sec: Section) -> None:
+    """Issue 15: campaigns with obstacles against one by one, the same seeds."""
+    sec.title = "Campaign throughput with obstacles"
+    rows = d.get("missions") or []
+    goal = d.get("goal_speedup_per_cpu")
+    sec.wall_s = d.get("wall_s")
+    noise = d.get("measurement") or {}
+    sec.summary += [
+        "Obstacle missions with a noisy target measurement "
+        f"({cell(noise.get('rate_hz'))} Hz, {cell(noise.get('position_sigma'))} m / "
+        f"{cell(noise.get('velocity_sigma'))} m/s; run i draws seed i): the campaign's "
+        "local backend (one worker, in-process; the point's map, free spaces and "
+        "geodesic field shared by its runs) against the same seeds flown one by one, "
+        "each with a fresh map and free-space cache, in the same run. Process CPU time. "
+        "Ratio, many runs: one by one's CPU per run over the campaign's later runs' (the "
+        "first builds what the later share), the ratio a long campaign tends to.",
+        ""]
+    sec.summary += table(
+        ["mission", "one by one: runs", "CPU s per run", "runs per CPU-min",
+         "campaign: runs", "first run CPU s", "later runs CPU s (median)",
+         "runs per CPU-min", "ratio", "ratio, many runs", "equal outcomes"],
+        ([cell(r.get("mission")), count(get(r, "one_by_one", "runs")),
+          f(get(r, "one_by_one", "cpu_s_per_run_median"), 2),
+          f(get(r, "one_by_one", "runs_per_cpu_min"), 1), count(get(r, "campaign", "runs")),
+          f(get(r, "campaign", "first_run_cpu_s"), 2),
+          f(get(r, "campaign", "later_run_cpu_s_median"), 2),
+          f(get(r, "campaign", "runs_per_cpu_min"), 1),
+          f"**{times(r.get('speedup_per_cpu'))}**", times(r.get("speedup_per_cpu_many_runs")),
+          f"{count(get(r, 'agreement', 'equal'))} of {count(get(r, 'agreement', 'runs'))}"]
+         for r in rows))
+    prof = d.get("profile") or []
+    if prof:
+        sec.detail += [f"One warm campaign run on {cell(d.get('profile_mission'))} "
+                       "(cProfile, cumulative share of `fly`):", ""]
+        sec.detail += table(["part of a campaign run", "share"],
+                            ([cell(p.get("part")), pct(p.get("share"), 1)] for p in prof))
+    for r in rows:
+        x = r.get("speedup_per_cpu")
+        sec.goals.append(Goal(
+            f">= {f(goal, 0)}x runs per CPU-minute against one by one "
+            f"({cell(r.get('mission'))})", times(x),
+            x >= goal if _num(x) and _num(goal) else None))
+        a = r.get("agreement") or {}
+        sec.goals.append(Goal(
+            f"outcomes equal run by run, within {cell(d.get('tolerance'))} "
+            f"({cell(r.get('mission'))})",
+            f"{count(a.get('equal'))} of {count(a.get('runs'))}",
+            a.get("all_equal") if isinstance(a.get("all_equal"), bool) else None))
+    if rows:
+        first = rows[0]
+        sec.headline = (
+            f"campaign with obstacles ({cell(first.get('mission'))}): runs per CPU-minute",
+            f"{f(get(first, 'campaign', 'runs_per_cpu_min'), 1)} "
+            f"({times(first.get('speedup_per_cpu'))})",
+            f"one by one on the same seeds {f(get(first, 'one_by_one', 'runs_per_cpu_min'), 1)}")
+
+
 # ---------------------------------------------------------------- planned missions
 
 def planned_missions(d: dict[str, Any], sec: Section) -> None:
@@ -799,7 +856,7 @@ def planned_missions(d: dict[str, Any], sec: Section) -> None:
 SUITES: dict[str, Callable[[dict[str, Any], Section], None]] = {
     "guidance": guidance, "estimation": estimation, "obstacles": obstacles,
     "companion_loop": companion_loop, "faults": faults, "campaign": campaign,
-    "planned_missions": planned_missions,
+    "planned_missions": planned_missions, "campaign_obstacles": campaign_obstacles,
 }
 
 
