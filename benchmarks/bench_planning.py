@@ -158,6 +158,20 @@ def compare_methods(fs: FreeSpace, occupancy: Any, goals: list[tuple[np.ndarray,
     return out
 
 
+def _load_note(report: dict[str, Any], machine: dict[str, Any]) -> str:
+    """What the measured load says of the wall times (the 1-minute load average per
+    size is in the table)."""
+    loads = [x for s in report["sizes"] for r in s["free_space"]
+             for x in r["intercept"]["load_avg_1min"]]
+    peak = max(loads) if loads else 0.0
+    if peak > 0.8 * float(machine.get("cpu_count") or 1):
+        return (f"**Loaded machine (1-minute load average up to {peak:.1f} on "
+                f"{machine.get('cpu_count')} cores): wall times are pessimistic and noisy; "
+                "the CPU times (`time.process_time`) leave out the waits for a core.**")
+    return (f"1-minute load average at most {peak:.1f} on {machine.get('cpu_count')} cores: "
+            "this benchmark had the machine about to itself.")
+
+
 def render(report: dict[str, Any]) -> str:
     m, c = report["machine"], report["config"]
     lines = ["# Global-planning benchmark (issue 15)", "",
@@ -167,10 +181,7 @@ def render(report: dict[str, Any]) -> str:
              "engagement (what a 2 Hz re-plan does).", "",
              f"Machine: {m['platform']}, Python {m['python']}, numpy {m['numpy']}, scipy "
              f"{m['scipy']}, {m['cpu_count']} CPUs, {m['date']}. Wall time "
-             f"{report['wall_s']:.0f} s. **The machine was loaded by other jobs during the "
-             "run (2 cores shared with four other sessions; the 1-minute load average is in "
-             "the table): wall times are pessimistic and noisy; the CPU times "
-             "(`time.process_time`) leave out the waits for a core.**", "",
+             f"{report['wall_s']:.0f} s. {_load_note(report, m)}", "",
              "## Free space and intercept planning", "",
              "| occupied cells | min_cell (m) | free cells | edges | build (s) | graph (s) | "
              "engagements | plan_intercept p50 (ms) | p99 (ms) | max (ms) | CPU p50 / p99 (ms) |"
