@@ -33,16 +33,14 @@ Re-planning: a fresh bounded search per plan, not D* Lite. D* Lite searches from
 goal and repairs after changes, but here the goal (the intercept point) moves on
 every re-plan, which restarts it, and a Python D* Lite would settle cells ~50x slower
 than csgraph. Measured (``planning.md``, one fresh ``plan_intercept`` per engagement
-= one 2 Hz re-plan, load average ~6 on 2 cores): 1e5 occupied cells at resolution
-/ 4, p50 77.6 ms, p99 323 ms wall (CPU 33.2 / 115 ms); at resolution, 32.1 / 116 ms
-wall (CPU 12.6 / 37.9 ms); 1e6 at resolution 46.4 / 955 ms wall (CPU 16.0 / 307 ms).
-The issue's p99 <= 50 ms at 1e5 is missed on wall time (met on CPU time at
-resolution only). The tail is the longest engagements: Dijkstra settles every cell
-within ~1.5x the path length, which on the 1e4 map is the whole graph (36k cells,
-~40 ms CPU) and grows with the density of cells around buildings; a goal-directed
-search (A* towards the target samples; csgraph has none, it needs a compiled
-search) is the next step. At 2 Hz the budget per re-plan is 500 ms: a worker thread
-keeps up except in the 1e6 tail under this load.
+= one 2 Hz re-plan, the machine about to itself): 1e5 occupied cells at resolution
+/ 4, p50 43.1 ms, p99 206 ms; at resolution, 15.2 / 85.1 ms; 1e6 at resolution
+20.4 / 791 ms. The issue's p99 <= 50 ms at 1e5 is missed. The tail is the longest
+engagements: Dijkstra settles every cell within ~1.5x the path length, which grows
+with the density of cells around buildings; a goal-directed search (A* towards the
+target samples; csgraph has none, it needs a compiled search) is the next step.
+At 2 Hz the budget per re-plan is 500 ms: a worker thread keeps up except in the 1e6
+tail.
 """
 
 from __future__ import annotations
