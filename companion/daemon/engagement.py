@@ -37,6 +37,7 @@ import numpy as np
 from companion.daemon.fleet_arrival import FleetArrival
 from companion.daemon.jsonl_log import JsonlLog
 from companion.daemon.link_delay import LinkDelay
+from companion.daemon.plan_process import PlanProcess
 from companion.daemon.plan_worker import PlanRequest, PlanWorker
 from companion.daemon.report import RunConfig, RunReport
 from companion.daemon.safe_stop import SafeStop, request_mode
@@ -137,7 +138,8 @@ class EngagementLoop:
                  nav: Navigator, report: RunReport, log: JsonlLog | None,
                  events: EventSink, stop: asyncio.Event, period_s: float,
                  fleet: FleetArrival | None, score: EngagementScore,
-                 stopper: SafeStop, planner: PlanWorker | None = None) -> None:
+                 stopper: SafeStop,
+                 planner: PlanWorker | PlanProcess | None = None) -> None:
         self.mission: Mission = cfg.mission
         self.vehicle, self.target, self.nav = vehicle, target, nav
         self.report, self.log, self.events, self.stop = report, log, events, stop
@@ -146,7 +148,7 @@ class EngagementLoop:
         self.sup = Supervisor.for_link(link.target_timeout_s, link.target_lost_grace_s,
                                        link.target_lost_action, self.mission.max_time_s)
         self.stopper = stopper
-        self.planner = planner  # the global planner's thread (None: no map / disabled)
+        self.planner = planner  # the global planner (its process; None: no map / disabled)
         self.step_plan: Plan | None = None  # the plan the last step was given
         self.plan_logged: Plan | None = None  # the plan last written to the log
         fence = self.mission.geofence

@@ -114,6 +114,13 @@ class PlanWorker:
     def planning_now(cls) -> bool:
         return cls._planning > 0
 
+    @classmethod
+    def mark_planning(cls, delta: int) -> None:
+        """A plan of this process started (+1) or ended (-1): the thread's, or one in
+        flight to the planner process (companion/daemon/plan_process.py)."""
+        with cls._planning_lock:
+            cls._planning += delta
+
     def __init__(self, replanner: Replanner, budget_s: float | None = None) -> None:
         self.replanner = replanner
         self.budget_s = replanner.period_s if budget_s is None else budget_s
@@ -169,8 +176,7 @@ class PlanWorker:
     def _serve(self, req: PlanRequest) -> None:
         """Plan for ``req`` if the re-planner says a plan is due and wanted."""
         rp = self.replanner
-        with PlanWorker._planning_lock:
-            PlanWorker._planning += 1
+        PlanWorker.mark_planning(+1)
         t0 = time.perf_counter()
         try:
             if not (rp.due(req.t_s, req.p_V)
@@ -182,8 +188,7 @@ class PlanWorker:
             self.stats.last_error = f"{type(exc).__name__}: {exc}"
             return
         finally:
-            with PlanWorker._planning_lock:
-                PlanWorker._planning -= 1
+            PlanWorker.mark_planning(-1)
         self.stats.record(time.perf_counter() - t0, self.budget_s)
         with self._cv:
             self._latest = plan

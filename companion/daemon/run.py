@@ -23,7 +23,7 @@ from companion.daemon.engagement import EngagementLoop, EventSink
 from companion.daemon.fleet_arrival import FleetArrival
 from companion.daemon.jsonl_log import JsonlLog
 from companion.daemon.link_delay import MAX_LOSS_ASSUMED, SETPOINT_GAP_RISK
-from companion.daemon.plan_worker import PlanWorker
+from companion.daemon.plan_process import READY_TIMEOUT_S, PlannerSetup, PlanProcess
 from companion.daemon.report import RunConfig, RunReport
 from companion.daemon.safe_stop import SafeStop
 from companion.daemon.supervisor import Mode
@@ -33,11 +33,11 @@ from companion.link.pymavlink_backend import PymavlinkVehicleLink
 from companion.mavlink.signing import link_signers
 from companion.navigation.navigator import Navigator, make_estimator
 from companion.navigation.outcomes import FAILSAFE_OUTCOMES, Outcome
-from companion.navigation.planning import planning_rule, replanner_for
+from companion.navigation.planning import planning_rule
 from companion.navigation.scoring import EngagementScore
 from companion.navigation.step import nav_params
-from companion.navigation.world import guard_for, occupancy_for, stop_time_s
-from obstacles.occupancy import OccupancyMap, map_from_decomposition
+from companion.navigation.world import guard_for, map_spec, occupancy_for, stop_time_s
+from obstacles.occupancy import OccupancyMap
 
 __all__ = [
     "ARM_TIMEOUT_S",
@@ -135,6 +135,7 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     try:
         if planner is not None:
             planner.start()
+            await _planner_ready(planner, events)
         await target.open()
         await _connect(cfg, vehicle, report, log, loop)
         events(f"vehicle connected ({vehicle.status.autopilot})")
@@ -157,17 +158,27 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     return report
 
 
-def _plan_worker(cfg: RunConfig, occ: OccupancyMap | None) -> PlanWorker | None:
-    """The global planner's thread for the flown vehicle (None: no map, or
-    ``map.planner.enabled: false``), on a map of its own: the FCL maps are not
-    thread-safe and the loop's guard queries ``occ`` meanwhile. The free space is
-    built here, before anything is sent."""
-    decomp = getattr(occ, "decomposition", None)
-    if occ is None or decomp is None:
+def _plan_worker(cfg: RunConfig, occ: OccupancyMap | None) -> PlanProcess | None:
+    """The global planner's process for the flown vehicle (None: no map, or
+    ``map.planner.enabled: false``): it builds its own map and free space from the
+    mission's obstacles and ``map`` block (companion/daemon/plan_process.py), so a plan
+    never holds the loop's interpreter."""
+    spec = map_spec(cfg.mission)
+    if occ is None or getattr(occ, "decomposition", None) is None or not spec.planner.enabled:
         return None
-    own = map_from_decomposition(decomp)
-    replanner = replanner_for(cfg.mission, cfg.mission.vehicles[cfg.vehicle_index], own)
-    return None if replanner is None else PlanWorker(replanner)
+    return PlanProcess(PlannerSetup.of(cfg.mission, cfg.vehicle_index),
+                       1.0 / spec.planner.replan_hz)
+
+
+async def _planner_ready(planner: PlanProcess, events: EventSink) -> None:
+    """Wait (at most ``READY_TIMEOUT_S``, polling) for the planner's map and free space,
+    before anything is sent; a planner that is not ready is said, and the flight goes
+    on without plans (the step brakes where its line of sight is blocked)."""
+    deadline = asyncio.get_running_loop().time() + READY_TIMEOUT_S
+    while not planner.settled and asyncio.get_running_loop().time() < deadline:
+        await asyncio.sleep(0.05)
+    if not planner.ready:
+        events(f"planner unavailable: {planner.stats.last_error or 'not ready in time'}", 4)
 
 
 async def _close(report: RunReport, vehicle: VehicleLink, target: TargetSource,

@@ -25,6 +25,7 @@ from companion.navigation.planning import (
     Replanner,
     planning_rule,
     replanner_for,
+    replanner_from_spec,
 )
 from companion.navigation.scenario import (
     MissionInputError,
@@ -88,6 +89,7 @@ __all__ = [
     "occupancy_for",
     "planning_rule",
     "replanner_for",
+    "replanner_from_spec",
     "stop_time_s",
     "target_path",
     "target_trajectory",

@@ -12,7 +12,8 @@ vehicle is farther than ``2 R + speed * lookahead_s`` from the plan's path (push
 by the guard, or the plan was made from elsewhere): docs/spec/guidance-math.md §14.
 
 Synchronous and deterministic: the offline simulator calls :meth:`Replanner.replan` in
-its loop; the daemon will call it from a worker thread. Its only mutable state is the
+its loop; the daemon calls it in its planner process
+(companion/daemon/plan_process.py). Its only mutable state is the
 latest plan it made (and the count); the free space is built once per map, radius and
 cell size and shared read-only through a :class:`FreeSpaceCache`.
 """
@@ -26,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.mission.model import Mission, PlannerSpec, VehicleSpec
+from companion.mission.model import MapSpec, Mission, PlannerSpec, VehicleSpec
 from companion.navigation.path_mode import STALE_PERIODS, NavMode, PlanningRule, segment_goal
 from companion.navigation.world import map_spec
 from estimation.target_estimate import TargetEstimate
@@ -44,6 +45,7 @@ __all__ = [
     "planning_rule",
     "predicted_track",
     "replanner_for",
+    "replanner_from_spec",
 ]
 
 
@@ -193,9 +195,16 @@ class Replanner:
 def replanner_for(mission: Mission, vehicle: VehicleSpec, occupancy: OccupancyMap,
                   cache: FreeSpaceCache | None = None) -> Replanner | None:
     """The vehicle's re-planner (None: ``map.planner.enabled: false``, or a map without
-    its decomposition). ``R`` is the guard's radius; the corners are rounded with the
-    vehicle's turn radius ``speed / min(M1, M2)`` where that arc is free."""
-    spec = map_spec(mission)
+    its decomposition): :func:`replanner_from_spec` with the mission's ``map`` block."""
+    return replanner_from_spec(map_spec(mission), vehicle, occupancy, cache)
+
+
+def replanner_from_spec(spec: MapSpec, vehicle: VehicleSpec, occupancy: OccupancyMap,
+                        cache: FreeSpaceCache | None = None) -> Replanner | None:
+    """The re-planner of ``vehicle`` over ``occupancy`` by the ``map`` block ``spec``
+    (what the daemon's planner process is given: the mission itself does not pickle).
+    ``R`` is the guard's radius; the corners are rounded with the vehicle's turn radius
+    ``speed / min(M1, M2)`` where that arc is free."""
     decomp = getattr(occupancy, "decomposition", None)
     if not spec.planner.enabled or not isinstance(decomp, CellDecomposition):
         return None
