@@ -1,7 +1,8 @@
 """Companion loop benchmark: setpoint rate, latency, jitter and CPU, per backend.
 
 The SITL harness runs as a separate process (``parnav sitl``), the companion in this
-one, so the CPU figure is the companion's own. For each backend (pymavlink, mavsdk)
+one, so the CPU figure is the companion's own (with its planner process, joined when
+the run ends). For each backend (pymavlink, mavsdk)
 and setpoint rate (50, 100 Hz) it flies a short engagement and reports:
 
 * achieved guidance setpoint rate while engaged (Hz);
@@ -12,8 +13,8 @@ and setpoint rate (50, 100 Hz) it flies a short engagement and reports:
 
 Two scenarios: ``open`` (no obstacles: the step alone) and ``planning`` (a wall across
 the line of sight with its gap far to one side, so the line of sight stays blocked and
-the daemon's planner thread re-plans at ``map.planner.replan_hz`` = 2 Hz throughout,
-companion/daemon/plan_worker.py); the planning rows also give the plans made, their
+the daemon's planner process re-plans at ``map.planner.replan_hz`` = 2 Hz throughout,
+companion/daemon/plan_process.py); the planning rows also give the plans made, their
 cost p50 / p99 and the steps per mode.
 
 Writes ``benchmarks/results/companion_loop.json`` and ``.md``.
@@ -78,8 +79,11 @@ def _free_port() -> int:
 
 
 def _cpu_s() -> float:
+    """This process's CPU time plus its waited-for children's: the planner process is
+    joined when the run ends, before the harness (a child too) is waited for."""
     r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
+    c = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime + c.ru_utime + c.ru_stime
 
 
 async def _fly(mission_path: Path, backend: str, rate_hz: float, seconds: float) -> dict:
