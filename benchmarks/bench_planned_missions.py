@@ -12,7 +12,11 @@ flown by the offline simulator with the global planner (map.planner defaults) an
   FCL count;
 * t / t*_obs: the intercept time over the obstacle-aware oracle
   (obstacles/geodesic.py: fast marching over the free space of the vehicle's centre);
-* steps per mode, plans made.
+* steps per mode, plans made;
+* a control flight: the same vehicle and target with the obstacles, the map and the
+  geofence taken away, so ``t / t_free`` is what the obstacles cost the planner and the
+  guard, and ``t_free / t*`` what the law itself leaves on the table in the open (the
+  endgame against a target circling tighter than the vehicle can turn, issue 16).
 
 Goals: intercept rate 100 %, contacts 0, median t / t*_obs <= 1.10, worst <= 1.30.
 Outcomes only: the figures do not depend on the machine's speed or load (the runs are
@@ -24,6 +28,7 @@ Writes ``benchmarks/results/planned_missions.json`` and ``.md``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import statistics
@@ -71,6 +76,9 @@ def _fly(name: str, text: str) -> dict[str, Any]:
     v = res.vehicles[0]
     ratio = (v.time_s / v.oracle_obstacles_time_s
              if v.intercepted and v.time_s and v.oracle_obstacles_time_s else None)
+    free = simulate(dataclasses.replace(mission, obstacles=(), map=None, geofence=None),
+                    record=False).vehicles[0]
+    free_time = free.time_s if free.intercepted else None
     return {
         "name": name,
         "intercepted": v.intercepted,
@@ -79,6 +87,11 @@ def _fly(name: str, text: str) -> dict[str, Any]:
         "oracle_time_s": v.oracle_time_s,
         "oracle_obstacles_time_s": v.oracle_obstacles_time_s,
         "t_over_t_obs": None if ratio is None else round(ratio, 4),
+        "time_free_s": free_time,
+        "t_free_over_t_star": (round(free_time / v.oracle_time_s, 4)
+                               if free_time and v.oracle_time_s else None),
+        "t_over_t_free": (round(v.time_s / free_time, 4)
+                          if v.intercepted and v.time_s and free_time else None),
         "collisions": v.collisions,
         "contacts_brute_force": _brute_contacts(occ, v.positions_m,
                                                 mission.vehicles[0].radius_m),
@@ -102,8 +115,15 @@ def _random(row: dict[str, Any]) -> bool:
     return str(row["name"]).startswith("random/")
 
 
+def _median_worst(rows: list[dict[str, Any]], key: str) -> tuple[float | None, float | None]:
+    xs = [r[key] for r in rows if r.get(key) is not None]
+    return ((round(statistics.median(xs), 4), round(max(xs), 4)) if xs else (None, None))
+
+
 def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     ratios = [r["t_over_t_obs"] for r in rows if r["t_over_t_obs"] is not None]
+    free_med, free_worst = _median_worst(rows, "t_free_over_t_star")
+    cost_med, cost_worst = _median_worst(rows, "t_over_t_free")
     return {
         "runs": len(rows),
         "intercept_rate": sum(r["intercepted"] for r in rows) / max(len(rows), 1),
@@ -112,6 +132,12 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "median_ratio": round(statistics.median(ratios), 4) if ratios else None,
         "worst_ratio": round(max(ratios), 4) if ratios else None,
         "missed": [r["name"] for r in rows if not r["intercepted"]],
+        "free_intercept_rate": (sum(r.get("time_free_s") is not None for r in rows)
+                                / max(len(rows), 1)),
+        "free_median_ratio": free_med,
+        "free_worst_ratio": free_worst,
+        "median_over_free": cost_med,
+        "worst_over_free": cost_worst,
     }
 
 
@@ -122,14 +148,21 @@ def _markdown(out: dict[str, Any]) -> str:
                      f"{100 * s['intercept_rate']:.1f} %, contacts (brute force) "
                      f"{s['contacts_brute_force']}, median t / t*_obs {s['median_ratio']}, "
                      f"worst {s['worst_ratio']}; missed: {', '.join(s['missed']) or 'none'}")
+        lines.append(f"  - control without obstacles: intercept rate "
+                     f"{100 * s['free_intercept_rate']:.1f} %, median t_free / t* "
+                     f"{s['free_median_ratio']}, worst {s['free_worst_ratio']}; what the "
+                     f"obstacles cost: median t / t_free {s['median_over_free']}, worst "
+                     f"{s['worst_over_free']}")
     lines += ["", "| mission | intercepted | t (s) | t* (s) | t*_obs (s) | t / t*_obs | "
+              "t_free (s) | t / t_free | "
               "contacts (brute force) | min clearance (m) | modes | plans |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in out["rows"]:
         modes = ", ".join(f"{k} {v}" for k, v in sorted(r["nav_modes"].items()))
         lines.append(f"| {r['name']} | {r['intercepted'] or r['failsafe']} | {r['time_s']} | "
                      f"{r['oracle_time_s']} | {r['oracle_obstacles_time_s']} | "
-                     f"{r['t_over_t_obs']} | {r['contacts_brute_force']} | "
+                     f"{r['t_over_t_obs']} | {r.get('time_free_s')} | {r.get('t_over_t_free')} | "
+                     f"{r['contacts_brute_force']} | "
                      f"{r['min_clearance_m']} | {modes} | {r['plans']} |")
     return "\n".join(lines) + "\n"
 

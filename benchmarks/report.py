@@ -816,20 +816,27 @@ def planned_missions(d: dict[str, Any], sec: Section) -> None:
         "Every obstacle mission in the repository and a seeded family of random fields "
         "(walls with gaps, U-traps, mazes, clutter; `sitl_harness/worlds.py`) flown by the "
         "offline simulator with the global planner; contacts checked by brute force from "
-        "the flown track; t / t*_obs against the obstacle-aware oracle.", ""]
+        "the flown track; t / t*_obs against the obstacle-aware oracle. The control "
+        "flies each engagement again with the obstacles taken away: t_free / t* is what "
+        "the law leaves in the open, t / t_free what the obstacles cost.", ""]
     sec.summary += table(
         ["group", "runs", "intercepts", "contacts (brute force)", "median t / t*_obs",
-         "worst", "missed"],
+         "worst", "control: intercepts, median t_free / t*", "median t / t_free",
+         "missed"],
         ([cell(name), count(g.get("runs")), pct(g.get("intercept_rate"), 1),
           cell(g.get("contacts_brute_force")), f(g.get("median_ratio")),
-          f(g.get("worst_ratio")), ", ".join(g.get("missed") or []) or "none"]
+          f(g.get("worst_ratio")),
+          f"{pct(g.get('free_intercept_rate'), 1)}, {f(g.get('free_median_ratio'))}",
+          f(g.get("median_over_free")),
+          ", ".join(g.get("missed") or []) or "none"]
          for name, g in groups.items()))
     sec.detail += table(
-        ["mission", "intercepted", "t (s)", "t*_obs (s)", "t / t*_obs", "contacts",
-         "plans"],
+        ["mission", "intercepted", "t (s)", "t*_obs (s)", "t / t*_obs", "t_free (s)",
+         "t / t_free", "contacts", "plans"],
         ([cell(r.get("name")), cell(r.get("intercepted") or r.get("failsafe")),
           f(r.get("time_s"), 2), f(r.get("oracle_obstacles_time_s"), 2),
-          f(r.get("t_over_t_obs")), cell(r.get("contacts_brute_force")),
+          f(r.get("t_over_t_obs")), f(r.get("time_free_s"), 2), f(r.get("t_over_t_free")),
+          cell(r.get("contacts_brute_force")),
           cell(r.get("plans"))] for r in d.get("rows") or []))
     a = groups.get("all") or {}
     goals = d.get("goals") or {}
