@@ -12,7 +12,7 @@ Glossary: ``xi_L`` LOS pitch, ``vartheta_L`` LOS yaw, ``M_IL`` rotation I -> LOS
 from __future__ import annotations
 
 import math
-from typing import overload
+from typing import cast, overload
 
 import numpy as np
 
@@ -47,12 +47,30 @@ def angles(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.arctan2(v[..., 2], np.hypot(v[..., 0], v[..., 1])), np.arctan2(v[..., 1], v[..., 0])
 
 
+def _is_vec3(a: np.ndarray) -> bool:
+    return a.shape == (3,) and a.dtype == np.float64
+
+
 def norm(v: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.sum(np.asarray(v) ** 2, axis=-1))
+    """``|v|`` over the last axis. One 3-vector is summed in Python floats, in numpy's
+    order (``(x0 + x1) + x2``, the same bits as ``np.sum``; the step calls this tens of
+    times, where numpy's per-call overhead cost more than the arithmetic)."""
+    v = np.asarray(v)
+    if _is_vec3(v):
+        x0, x1, x2 = v.tolist()
+        # a numpy scalar, as np.sum gives: it indexes and broadcasts like a 0-d array
+        return cast(np.ndarray, np.float64(math.sqrt((x0 * x0 + x1 * x1) + x2 * x2)))
+    return np.sqrt(np.sum(v**2, axis=-1))
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.sum(np.asarray(a) * np.asarray(b), axis=-1)
+    """``a . b`` over the last axis (one pair of 3-vectors as in :func:`norm`)."""
+    a, b = np.asarray(a), np.asarray(b)
+    if _is_vec3(a) and _is_vec3(b):
+        a0, a1, a2 = a.tolist()
+        b0, b1, b2 = b.tolist()
+        return cast(np.ndarray, np.float64((a0 * b0 + a1 * b1) + a2 * b2))
+    return np.sum(a * b, axis=-1)
 
 
 def unit(v: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
