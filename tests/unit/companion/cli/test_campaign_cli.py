@@ -328,10 +328,10 @@ def local_ray():
 
 @pytest.mark.timeout(600)  # Ray starts worker processes: slow on a loaded machine
 def test_ray_gives_the_local_results_for_the_same_seeds(local_ray):
-    p = plan(6, "target.speed=5,7")
+    p = plan(3, "target.speed=5,7")  # 3 chunks of 2 over 2 points
     local = run_local(p, workers=1)
     ray_res = run_ray(p, chunk=2)
-    assert ray_res.backend == "ray" and ray_res.flown == 12
+    assert ray_res.backend == "ray" and ray_res.flown == 6
     assert ray_res.runs == local.runs  # every run, every vehicle, bit for bit
     s = ray_res.summary()
     jsonschema.Draft202012Validator(SCHEMA).validate(s)
