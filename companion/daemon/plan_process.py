@@ -28,21 +28,26 @@ and the same rules:
   :meth:`PlanProcess.wait_ready` waits at most its timeout; :meth:`PlanProcess.close`
   asks the child to stop, waits at most its timeout, then terminates it.
 
-Started with the ``spawn`` method: the daemon runs an event loop and threads, and a
-forked child would inherit their locks.
+Started as a fresh interpreter, ``python -m companion.daemon.plan_child FD``, over a
+socket pair (:class:`multiprocessing.connection.Connection` on each end): not forked
+(the daemon runs an event loop and threads, whose locks a forked child would inherit),
+and not by multiprocessing's ``spawn``, which re-imports the caller's main script in
+the child: a script that calls :func:`~companion.daemon.run.run_companion` without an
+``if __name__ == "__main__"`` guard would run a second companion there.
 """
 
 from __future__ import annotations
 
 import contextlib
-import multiprocessing
 import os
 import signal
+import socket
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection
-from multiprocessing.process import BaseProcess
 from typing import Any
 
 from companion.daemon.plan_worker import PlanRequest, PlanStats, PlanWorker
@@ -94,12 +99,21 @@ def _serve(rp: Replanner, req: PlanRequest) -> tuple[str, Plan | None, float, st
     return "plan", plan, time.perf_counter() - t0, None
 
 
-def child_main(conn: Connection, setup: PlannerSetup, parent_pid: int) -> None:
-    """The child: build, say ready (or why not), then answer requests until told to
-    stop (``None``), the pipe closes or the parent is gone. A Ctrl-C at the terminal
-    reaches the whole process group: the child leaves it to the daemon, which holds
-    the vehicle first and then closes the planner."""
+def child_main(fd: int) -> None:
+    """The child (``python -m companion.daemon.plan_child FD``): read the setup, build,
+    say ready (or why not), then answer requests until told to stop (``None``), the
+    socket closes or the parent is gone. A Ctrl-C at the terminal reaches the whole
+    process group: the child leaves it to the daemon, which holds the vehicle first and
+    then closes the planner."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent_pid = os.getppid()
+    conn = Connection(fd)
+    try:
+        if not conn.poll(READY_TIMEOUT_S):
+            return
+        setup = conn.recv()
+    except (EOFError, OSError):
+        return
     try:
         rp = build_replanner(setup)
     except Exception as exc:
@@ -139,22 +153,30 @@ class PlanProcess:
         self._settled = threading.Event()  # ready, failed or lost: wait_ready returns
         self._building = False
         self._stopping = False
-        ctx = multiprocessing.get_context("spawn")
-        self._conn, child_conn = ctx.Pipe(duplex=True)
-        self._child_conn: Connection | None = child_conn
-        self._proc: BaseProcess = ctx.Process(
-            target=child_main, args=(child_conn, setup, os.getpid()),
-            name="parnav-planner", daemon=True)
+        self._proc: subprocess.Popen[bytes] | None = None
+        ours, theirs = socket.socketpair()
+        self._conn = Connection(ours.detach())
+        self._child_sock: socket.socket | None = theirs
         self._reader = threading.Thread(target=self._read, name="parnav-planner-reader",
                                         daemon=True)
 
     def start(self) -> None:
         PlanWorker.mark_planning(+1)  # building: real time passes for a lock-step clock
         self._building = True
-        self._proc.start()
-        if self._child_conn is not None:  # the child's end lives in the child now
-            self._child_conn.close()
-            self._child_conn = None
+        theirs = self._child_sock
+        assert theirs is not None, "started twice"
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "companion.daemon.plan_child", str(theirs.fileno())],
+                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
+        except OSError as exc:
+            self._lost(f"the planner process did not start: {exc}")
+            return
+        finally:
+            theirs.close()  # the child's end lives in the child now
+            self._child_sock = None
+        with contextlib.suppress(OSError, ValueError):
+            self._conn.send(self.setup)
         self._reader.start()
 
     def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> bool:
@@ -174,11 +196,11 @@ class PlanProcess:
 
     @property
     def alive(self) -> bool:
-        return self._proc.is_alive()
+        return self._proc is not None and self._proc.poll() is None
 
     @property
     def child_pid(self) -> int | None:
-        return self._proc.pid
+        return None if self._proc is None else self._proc.pid
 
     def post(self, request: PlanRequest) -> None:
         """Hand the child the latest request (or keep it pending); never waits."""
@@ -200,13 +222,22 @@ class PlanProcess:
             if self._in_flight:
                 PlanWorker.mark_planning(-1)
                 self._in_flight = False
-        if self._proc.is_alive():
+        proc = self._proc
+        if proc is not None and proc.poll() is None:
             with contextlib.suppress(OSError, ValueError):
                 self._conn.send(None)
-            self._proc.join(timeout_s)
-            if self._proc.is_alive():
-                self._proc.terminate()
-                self._proc.join(timeout_s)
+            try:
+                proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                proc.terminate()
+                try:
+                    proc.wait(timeout_s)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(timeout_s)
+        if self._child_sock is not None:  # never started
+            self._child_sock.close()
+            self._child_sock = None
         if self._reader.is_alive():
             self._reader.join(timeout_s)
         self._conn.close()
@@ -229,7 +260,7 @@ class PlanProcess:
         while not self._stopping:
             try:
                 if not self._conn.poll(WAIT_S):
-                    if not self._proc.is_alive():
+                    if not self.alive:
                         self._lost("the planner process exited")
                         return
                     continue

@@ -105,7 +105,7 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     mission = cfg.mission
     spec = mission.vehicles[cfg.vehicle_index]
     period = 1.0 / cfg.rate_hz
-    occ = occupancy_for(mission)
+    occ, planner = _map_and_planner(cfg)
     # a real autopilot lags its setpoints: guard the lag fan, and leave room to stop for
     # the vehicle's lag plus two loop periods; the link's measured round trip (the
     # telemetry's age on arrival and the setpoint's delay) is each step's extra input
@@ -113,7 +113,6 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
                       stop_time=stop_time_s(spec) + 2.0 * period,
                       time_budget_s=GUARD_BUDGET_PERIODS * period)
     fence = None if mission.geofence is None else mission.geofence.bounds_m
-    planner = _plan_worker(cfg, occ)
     planning = None if planner is None else planning_rule(mission)
     nav = Navigator(nav_params(spec, period, guard=guard, fence_m=fence, planning=planning),
                     make_estimator(mission.target.measurement, exact=False))
@@ -134,7 +133,6 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     stopper = SafeStop(vehicle, events)
     try:
         if planner is not None:
-            planner.start()
             await _planner_ready(planner, events)
         await target.open()
         await _connect(cfg, vehicle, report, log, loop)
@@ -158,15 +156,35 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     return report
 
 
-def _plan_worker(cfg: RunConfig, occ: OccupancyMap | None) -> PlanProcess | None:
-    """The global planner's process for the flown vehicle (None: no map, or
-    ``map.planner.enabled: false``): it builds its own map and free space from the
-    mission's obstacles and ``map`` block (companion/daemon/plan_process.py), so a plan
-    never holds the loop's interpreter."""
-    spec = map_spec(cfg.mission)
-    if occ is None or getattr(occ, "decomposition", None) is None or not spec.planner.enabled:
+def _map_and_planner(cfg: RunConfig) -> tuple[OccupancyMap | None, PlanProcess | None]:
+    """The mission's map, and the planner's process started first, so that it builds
+    its own map and free space while this process builds the map (a planner is closed
+    again when the map has nothing to plan over, or building it fails)."""
+    planner = _plan_worker(cfg)
+    if planner is not None:
+        planner.start()
+    try:
+        occ = occupancy_for(cfg.mission)
+    except BaseException:
+        if planner is not None:
+            planner.close()
+        raise
+    if planner is not None and getattr(occ, "decomposition", None) is None:
+        planner.close()
+        planner = None
+    return occ, planner
+
+
+def _plan_worker(cfg: RunConfig) -> PlanProcess | None:
+    """The global planner's process for the flown vehicle (None: no obstacles and no
+    map file, or ``map.planner.enabled: false``): it builds its own map and free space
+    from the mission's obstacles and ``map`` block (companion/daemon/plan_process.py),
+    so a plan never holds the loop's interpreter."""
+    mission = cfg.mission
+    spec = map_spec(mission)
+    if not spec.planner.enabled or not (mission.obstacles or spec.file is not None):
         return None
-    return PlanProcess(PlannerSetup.of(cfg.mission, cfg.vehicle_index),
+    return PlanProcess(PlannerSetup.of(mission, cfg.vehicle_index),
                        1.0 / spec.planner.replan_hz)
 
 

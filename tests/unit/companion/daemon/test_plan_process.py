@@ -1,5 +1,5 @@
 """The daemon's planner process (companion/daemon/plan_process.py): a real child process
-(spawned) building the real map and free space of a mission, planning round its wall
+(a fresh interpreter) building the real map and free space of a mission, planning round its wall
 when asked; the latest request wins, the loop never waits, a planner failure is
 counted, the plans are those of the in-process re-planner, and it stops when closed."""
 
@@ -9,6 +9,8 @@ import itertools
 import os
 import pickle
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -26,7 +28,7 @@ from obstacles.occupancy import mission_map
 from obstacles.planner import PlanStatus
 
 MISSIONS = ROOT / "config" / "missions"
-WAIT_S = 120.0  # generous on a loaded machine (spawn + map + free space: ~2 s idle)
+WAIT_S = 120.0  # generous on a loaded machine (start + map + free space: ~2 s idle)
 MISSION = """
 name: wall
 sample_time: 0.05
@@ -201,3 +203,25 @@ def test_a_killed_child_is_one_error_and_the_flight_goes_on() -> None:
     finally:
         w.close()
     assert not PlanWorker.planning_now()
+
+
+def test_a_script_without_a_main_guard_is_not_run_again_in_the_child(tmp_path: Path) -> None:
+    """multiprocessing's spawn would re-import the caller's main script in the child (a
+    second companion, from a script that calls run_companion unguarded): the planner
+    process is a fresh interpreter that imports only the planner."""
+    mission = tmp_path / "wall.yaml"
+    mission.write_text(MISSION)
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "from companion.daemon.plan_process import PlannerSetup, PlanProcess\n"
+        "from companion.mission.loader import load_mission\n"
+        "print('top level ran', flush=True)\n"
+        f"w = PlanProcess(PlannerSetup.of(load_mission({str(mission)!r}), 0), 0.5)\n"
+        "w.start()\n"
+        "print('ready', w.wait_ready(120.0), flush=True)\n"
+        "w.close()\n")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.count("top level ran") == 1, proc.stdout
+    assert "ready True" in proc.stdout and "Traceback" not in proc.stderr
