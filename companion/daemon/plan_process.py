@@ -45,12 +45,11 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection
 from typing import Any
 
-from companion.daemon.plan_worker import PlanRequest, PlanStats, PlanWorker
+from companion.daemon.plan_worker import PlanRequest, PlanStats, PlanWorker, serve
 from companion.mission.model import GuidanceSpec, MapSpec, Mission, ObstacleSpec, VehicleSpec
 from companion.navigation.planning import Replanner, replanner_from_spec
 from companion.navigation.world import map_spec
@@ -86,19 +85,6 @@ def build_replanner(setup: PlannerSetup) -> Replanner | None:
     return None if occ is None else replanner_from_spec(setup.map, setup.vehicle, occ)
 
 
-def _serve(rp: Replanner, req: PlanRequest) -> tuple[str, Plan | None, float, str | None]:
-    """One answer: ``("plan", plan or None, seconds, None)`` or ``("error", None, s, msg)``."""
-    t0 = time.perf_counter()
-    try:
-        if not (rp.due(req.t_s, req.p_V)
-                and rp.wanted(req.t_s, req.p_V, req.estimate.p_m, req.prev_mode)):
-            return "plan", None, time.perf_counter() - t0, None
-        plan = rp.replan(req.t_s, req.p_V, req.estimate)
-    except Exception as exc:  # a flight is never ended by its planner
-        return "error", None, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}"
-    return "plan", plan, time.perf_counter() - t0, None
-
-
 def child_main(fd: int) -> None:
     """The child (``python -m companion.daemon.plan_child FD``): read the setup, build,
     say ready (or why not), then answer requests until told to stop (``None``), the
@@ -117,12 +103,12 @@ def child_main(fd: int) -> None:
     try:
         rp = build_replanner(setup)
     except Exception as exc:
-        conn.send(("failed", None, 0.0, f"{type(exc).__name__}: {exc}"))
+        conn.send(("failed", f"{type(exc).__name__}: {exc}"))
         return
     if rp is None:
-        conn.send(("failed", None, 0.0, "no planner for this map"))
+        conn.send(("failed", "no planner for this map"))
         return
-    conn.send(("ready", None, 0.0, None))
+    conn.send(("ready", None))
     while os.getppid() == parent_pid:
         try:
             if not conn.poll(WAIT_S):
@@ -132,7 +118,7 @@ def child_main(fd: int) -> None:
             return
         if req is None:
             return
-        conn.send(_serve(rp, req))
+        conn.send(("answer", serve(rp, req)))
 
 
 class PlanProcess:
@@ -219,9 +205,7 @@ class PlanProcess:
         with self._lock:
             self._stopping = True
             self._settle()
-            if self._in_flight:
-                PlanWorker.mark_planning(-1)
-                self._in_flight = False
+            self._end_flight_locked()
         proc = self._proc
         if proc is not None and proc.poll() is None:
             with contextlib.suppress(OSError, ValueError):
@@ -246,14 +230,16 @@ class PlanProcess:
         try:
             self._conn.send(request)
         except (OSError, ValueError) as exc:
-            self._count_error(f"send: {type(exc).__name__}: {exc}")
+            self.stats.error(f"send: {type(exc).__name__}: {exc}")
             return
         self._in_flight = True
         PlanWorker.mark_planning(+1)
 
-    def _count_error(self, message: str) -> None:
-        self.stats.errors += 1
-        self.stats.last_error = message
+    def _end_flight_locked(self) -> None:
+        """The request in flight (if any) is over: answered, lost or abandoned."""
+        if self._in_flight:
+            self._in_flight = False
+            PlanWorker.mark_planning(-1)
 
     def _read(self) -> None:
         """The reader thread: the child's answers, until it stops or dies."""
@@ -281,28 +267,27 @@ class PlanProcess:
     def _lost(self, message: str) -> None:
         with self._lock:
             self._settle()
-            self._count_error(message)
-            if self._in_flight:
-                PlanWorker.mark_planning(-1)
-                self._in_flight = False
+            self.stats.error(message)
+            self._end_flight_locked()
 
-    def _take(self, answer: tuple[str, Any, float, str | None]) -> None:
-        kind, plan, dt_s, message = answer
+    def _take(self, message: tuple[str, Any]) -> None:
+        """One message of the child: ``("ready", None)``, ``("failed", why)`` or
+        ``("answer", serve's triple)``."""
+        kind, body = message
         with self._lock:
             if kind == "ready":
                 self._ready.set()
                 self._settle()
             elif kind == "failed":
-                self._count_error(f"setup: {message}")
+                self.stats.error(f"setup: {body}")
                 self._stopping = True
                 self._settle()
                 return
             else:
-                if self._in_flight:
-                    PlanWorker.mark_planning(-1)
-                    self._in_flight = False
-                if kind == "error":
-                    self._count_error(str(message))
+                self._end_flight_locked()
+                plan, dt_s, error = body
+                if error is not None:
+                    self.stats.error(error)
                 elif plan is not None:
                     self.stats.record(dt_s, self.budget_s)
                     self._latest = plan

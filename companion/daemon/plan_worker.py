@@ -50,7 +50,7 @@ from companion.navigation.planning import Replanner
 from estimation.target_estimate import TargetEstimate
 from obstacles.planner import Plan
 
-__all__ = ["SWITCH_INTERVAL_S", "WAIT_S", "PlanRequest", "PlanStats", "PlanWorker"]
+__all__ = ["SWITCH_INTERVAL_S", "WAIT_S", "PlanRequest", "PlanStats", "PlanWorker", "serve"]
 
 WAIT_S = 0.2  # the worker's longest wait for a request before it checks for a stop
 SWITCH_INTERVAL_S = 0.001  # the interpreter's thread switch interval while planning
@@ -76,6 +76,11 @@ class PlanStats:
     errors: int = 0  # planner exceptions (the worker carried on)
     last_error: str | None = None
     times_s: list[float] = field(default_factory=list)  # the last _MAX_TIMES plans' cost
+
+    def error(self, message: str) -> None:
+        """A planner failure, counted; its message kept."""
+        self.errors += 1
+        self.last_error = message
 
     def record(self, dt_s: float, budget_s: float) -> None:
         self.plans += 1
@@ -175,20 +180,30 @@ class PlanWorker:
 
     def _serve(self, req: PlanRequest) -> None:
         """Plan for ``req`` if the re-planner says a plan is due and wanted."""
-        rp = self.replanner
         PlanWorker.mark_planning(+1)
-        t0 = time.perf_counter()
         try:
-            if not (rp.due(req.t_s, req.p_V)
-                    and rp.wanted(req.t_s, req.p_V, req.estimate.p_m, req.prev_mode)):
-                return
-            plan = rp.replan(req.t_s, req.p_V, req.estimate)
-        except Exception as exc:  # a flight is never ended by its planner
-            self.stats.errors += 1
-            self.stats.last_error = f"{type(exc).__name__}: {exc}"
-            return
+            plan, dt_s, error = serve(self.replanner, req)
         finally:
             PlanWorker.mark_planning(-1)
-        self.stats.record(time.perf_counter() - t0, self.budget_s)
-        with self._cv:
-            self._latest = plan
+        if error is not None:
+            self.stats.error(error)
+        elif plan is not None:
+            self.stats.record(dt_s, self.budget_s)
+            with self._cv:
+                self._latest = plan
+
+
+def serve(rp: Replanner, req: PlanRequest) -> tuple[Plan | None, float, str | None]:
+    """One request, as the thread and the planner process both answer it: ``(plan,
+    seconds, None)``, the plan None when the re-planner said none was due or wanted, or
+    ``(None, seconds, message)`` when the planner raised (a flight is never ended by
+    its planner)."""
+    t0 = time.perf_counter()
+    try:
+        if not (rp.due(req.t_s, req.p_V)
+                and rp.wanted(req.t_s, req.p_V, req.estimate.p_m, req.prev_mode)):
+            return None, time.perf_counter() - t0, None
+        plan = rp.replan(req.t_s, req.p_V, req.estimate)
+    except Exception as exc:
+        return None, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}"
+    return plan, time.perf_counter() - t0, None
