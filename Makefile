@@ -17,9 +17,10 @@ demo: $(STAMP)
 	$(VENV)/bin/parnav demo --out out
 
 # lint and types, the documentation site, then every test; end-to-end tests (tests/e2e)
-# mostly wait on real time, so four workers share the two cores
+# mostly wait on real time, so four workers share the two cores; tests marked with one
+# xdist_group share a worker (the Ray tests: one Ray instance)
 test: lint docs
-	$(PY) -m pytest -q -n 4
+	$(PY) -m pytest -q -n 4 --dist loadgroup
 
 # every benchmarks/bench_*.py is a benchmark (a new one is picked up by itself); the
 # other modules there (machine.py, report.py) are helpers. The prefix keeps a benchmark

@@ -7,6 +7,8 @@ from dataclasses import replace
 import numpy as np
 from helpers.paths import ROOT
 
+from companion.campaign.lockstep import fly_batch
+from companion.campaign.outcome import fly
 from companion.mission.loader import load_mission
 from companion.mission.model import MeasurementSpec
 from companion.sim.offline import simulate
@@ -19,10 +21,14 @@ def with_measurement(mission, **kw):
 
 
 def test_demo_with_2m_noise_intercepts_over_50_seeds():
-    demo = load_mission(DEMO)
-    runs = [simulate(with_measurement(demo, rate_hz=20.0, position_sigma_m=2.0,
-                                      velocity_sigma_m_s=1.0, seed=seed),
-                     record=False).vehicles[0] for seed in range(50)]
+    """50 seeds in lockstep (companion.campaign.lockstep, equal to the simulator run by
+    run: tests/unit/companion/campaign/test_lockstep.py); a diverted run is flown alone."""
+    noisy = with_measurement(load_mission(DEMO), rate_hz=20.0, position_sigma_m=2.0,
+                             velocity_sigma_m_s=1.0, seed=0)
+    seeds = list(range(50))
+    batch = fly_batch(noisy, seeds)
+    runs = [(fly(noisy, s) if o is None else o)[0] for s, o in zip(seeds, batch, strict=True)]
+    assert sum(o is not None for o in batch) >= 40  # the batch flew most of them
     rate = sum(r.intercepted for r in runs) / len(runs)
     assert rate >= 0.95, [r.miss_distance_m for r in runs if not r.intercepted]
     ratios = [r.time_over_oracle for r in runs if r.intercepted]

@@ -318,6 +318,11 @@ def test_sweep_values_are_yaml_scalars_and_expressions_keep_their_commas():
 # ------------------------------------------------------------------------ Ray
 
 
+# every Ray test on one xdist worker (make test runs --dist loadgroup): one instance of
+# the module's fixture, not one per worker, each starting Ray on the same two cores
+RAY_GROUP = pytest.mark.xdist_group("ray")
+
+
 @pytest.fixture(scope="module")
 def local_ray():
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'parnav[ray]')")
@@ -327,6 +332,7 @@ def local_ray():
 
 
 @pytest.mark.timeout(600)  # Ray starts worker processes: slow on a loaded machine
+@RAY_GROUP
 def test_ray_gives_the_local_results_for_the_same_seeds(local_ray):
     p = plan(3, "target.speed=5,7")  # 3 chunks of 2 over 2 points
     local = run_local(p, workers=1)
@@ -341,6 +347,7 @@ def test_ray_gives_the_local_results_for_the_same_seeds(local_ray):
 
 
 @pytest.mark.timeout(600)  # Ray starts worker processes: slow on a loaded machine
+@RAY_GROUP
 def test_console_script_joins_a_running_cluster_with_address(local_ray, tmp_path):
     address = local_ray.get_runtime_context().gcs_address  # the fixture's instance
     path = write(tmp_path, mission_text())
@@ -353,6 +360,7 @@ def test_console_script_joins_a_running_cluster_with_address(local_ray, tmp_path
 
 
 @pytest.mark.timeout(600)  # Ray starts worker processes: slow on a loaded machine
+@RAY_GROUP
 def test_a_stopped_ray_campaign_returns_its_finished_runs(local_ray):
     """The stop flag (SIGINT / SIGTERM in the CLI) ends a Ray campaign after the chunks
     already back; the pending ones are cancelled; the result says it is partial."""
@@ -369,6 +377,7 @@ def test_a_stopped_ray_campaign_returns_its_finished_runs(local_ray):
 
 
 @pytest.mark.timeout(600)  # Ray starts worker processes: slow on a loaded machine
+@RAY_GROUP
 def test_bad_input_found_by_a_worker_is_reported_by_every_backend(local_ray):
     # a worker rebuilds the point's mission from its YAML mapping, and may refuse what
     # the planner accepted (a Ray node of another build): here a heading that is not
@@ -389,6 +398,7 @@ def test_bad_input_found_by_a_worker_is_reported_by_every_backend(local_ray):
 
 
 @pytest.mark.timeout(900)  # two console scripts, each up to 300 s; Ray starts slowly under load
+@RAY_GROUP
 def test_console_script_ray_backend_starts_its_own_instance(tmp_path):
     pytest.importorskip("ray", reason="ray is not installed (pip install 'parnav[ray]')")
     path = write(tmp_path, mission_text())
