@@ -101,7 +101,9 @@ def keeping_speed(entry: ArrivalEntry) -> float:
     """The least speed in ``[v_min, v_max]`` at which the law's command is feasible
     (it can copy the target's perpendicular velocity and the LOS shaping, so the LOS
     and the commanded approach angles hold); ``v_max`` if it never is. Feasibility
-    only improves with speed, so bisection finds it (to (v_max - v_min) / 2^12)."""
+    only improves with speed, so bisection finds it (to (v_max - v_min) / 2^12), unless
+    the law knows it in closed form (``least_feasible_speed``: the vector form of
+    parallel navigation, :meth:`guidance.parallel.ParallelNavigation.least_feasible_speed`)."""
     eng = entry.engagement
     ok = lambda v: entry.law.command(replace(eng, speed_m_s=v)).feasible  # noqa: E731
     lo, hi = entry.v_min_m_s, entry.v_max_m_s
@@ -109,6 +111,12 @@ def keeping_speed(entry: ArrivalEntry) -> float:
         return lo
     if not ok(hi):
         return hi
+    least = getattr(entry.law, "least_feasible_speed", None)
+    v = None if least is None else least(eng)
+    if v is not None and lo < v < hi:
+        v = min(hi, v * (1.0 + 1e-12))  # feasible at it, not only at its limit
+        if ok(v):
+            return v  # in closed form (the law's own check agrees)
     for _ in range(KEEPING_STEPS):
         mid = 0.5 * (lo + hi)
         if ok(mid):

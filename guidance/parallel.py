@@ -21,6 +21,7 @@ pursuit and is flagged.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -269,6 +270,21 @@ class ParallelNavigation:
         elif shaped:
             mode += "+shaping"
         return LawCommand(np.asarray(v_cmd, dtype=float), bool(ok), mode)
+
+    def least_feasible_speed(self, eng: Engagement) -> float | None:
+        """The least speed at which :meth:`command` is feasible, in closed form for the
+        vector form without the predictive option (None otherwise): ``|g_perp|``, the
+        target velocity across the LOS. LOS shaping never changes it: it adds ``s u``
+        only while ``|g_perp + s u|^2`` stays within ``v_V^2 - (...)^2 < v_V^2``
+        (:func:`los_shaping`), and none when ``|g_perp|`` is over that budget."""
+        if self.case is not None or self.predictive:
+            return None
+        r = np.asarray(eng.p_G, dtype=float) - np.asarray(eng.p_V, dtype=float)
+        rho = float(norm(r))
+        if rho == 0.0:
+            return 0.0
+        g_perp = _perp(np.asarray(eng.v_G, dtype=float), r / rho)
+        return math.sqrt(float(dot(g_perp, g_perp)))
 
     def command_batch(self, eng: Engagement) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`command` for a batch of engagements (arrays with a leading batch axis,

@@ -5,6 +5,7 @@ its commanded approach angles."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -16,6 +17,7 @@ from companion.sim.offline import simulate
 from guidance.arrival import (
     ArrivalEntry,
     MeanMotion,
+    keeping_speed,
     plan_synchronous,
     time_to_go_s,
 )
@@ -51,6 +53,40 @@ def test_time_to_go_matches_the_collision_triangle():
         v = rng.uniform(12, 30)
         t = time_to_go_s(entry(p_V, p_G, v_G, v_max=v), v)
         assert t == pytest.approx(closed_form_t_go(p_V, p_G, v_G, v), rel=1e-9)
+
+
+class _Opaque:
+    """A law that hides its closed form: :func:`keeping_speed` bisects."""
+
+    def __init__(self, law: ParallelNavigation) -> None:
+        self.law = law
+        self.name = law.name
+
+    def command(self, eng):
+        return self.law.command(eng)
+
+
+def test_the_keeping_speed_in_closed_form_is_the_bisections():
+    """The least feasible speed of parallel navigation (``|g_perp|``, with and without
+    LOS shaping) is where the bisection over the law's feasibility lands, to its
+    resolution; the law is infeasible just below it."""
+    rng = np.random.default_rng(9)
+    shaped = ParallelNavigation(los_pitch=lambda k, t: 0.3, los_yaw=lambda k, t: -1.0)
+    inside = 0
+    for i in range(120):
+        law = shaped if i % 2 else LAW
+        p_V, p_G = rng.uniform(-300, 300, 3), rng.uniform(-300, 300, 3)
+        e = entry(p_V, p_G, rng.uniform(-12, 12, 3), v_min=0.5, v_max=15.0)
+        closed = keeping_speed(ArrivalEntry(law, e.engagement, 0.5, 15.0))
+        bisected = keeping_speed(ArrivalEntry(_Opaque(law), e.engagement, 0.5, 15.0))
+        assert closed <= bisected <= closed + 14.5 / 4096 + 1e-9
+        if 0.5 < closed < 15.0:
+            inside += 1
+            # the closed form was taken (the law's check did not send it to bisection)
+            assert closed == pytest.approx(law.least_feasible_speed(e.engagement), rel=1e-9)
+            below = law.command(dataclasses.replace(e.engagement, speed_m_s=closed * 0.999))
+            assert not below.feasible
+    assert inside > 30
 
 
 def test_plan_is_the_latest_of_the_earliest_arrivals():
