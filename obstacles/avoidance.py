@@ -26,7 +26,9 @@ does this module (deliberate departures from the paper):
   free again.
 
 Beyond the step, each candidate must also leave room to stop: the capsule is extended
-by ``stop_time_s`` of flight (the lag), capped at ``detection_range_m``; obstacles
+by the flight the vehicle needs to brake from the candidate's speed
+(:mod:`obstacles.braking`, plus ``stop_time_s`` of delay), capped at
+``detection_range_m``; obstacles
 farther than that never alter guidance. The floor of the workspace (``map.bounds`` z
 min) is the ground: a vehicle above it never dives below it (under a wall). A vehicle
 already inside the inflated margin
@@ -44,7 +46,7 @@ import itertools
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
@@ -59,8 +61,10 @@ from guidance.limits import (
     apply_limits_batch,
     at_standstill,
 )
+from obstacles.braking import BrakeModel
 from obstacles.guard_prefilter import MAX_FAN, GuardPrefilter
 from obstacles.guard_search import search_bulk
+from obstacles.guard_trapped import best_escape, kept_in
 from obstacles.occupancy import OccupancyMap
 
 
@@ -82,6 +86,9 @@ SIDE_WEIGHT = 0.02  # keep sliding the way the last avoidance went (no dithering
 LATERAL_WEIGHT = 0.0  # > 0 slides slowly along walls (tried 0.2: more dead ends)
 CLEAR_CHECKS = 32  # candidates tried for a step clear ahead, best ranked first
 SAFE_CHECKS = 96  # then for a step that is merely safe
+# the time to turn away, x 1 / M: a quarter turn at the turn radius v / M reaches v / M
+# forward (was pi / 2, the quarter turn's duration: a third too long a ray)
+TURN_AHEAD = 1.0
 _MAX_FAN = MAX_FAN  # capsules in a lag fan at most (the inflation grows instead)
 
 
@@ -111,10 +118,12 @@ def _fibonacci_directions(n: int) -> np.ndarray:
 class GuardConfig:
     """How one vehicle is guarded.
 
-    ``radius_m``: body radius + ``map.safety_margin``. ``stop_time_s``: flight time
-    added to each check so the vehicle can still stop (about three time constants of
-    its velocity lag; 0 for the paper's ideal vehicle); what a link adds on top of it
-    is measured while flying and given to each step (``extra_stop_s``). ``lagged``:
+    ``radius_m``: body radius + ``map.safety_margin``. ``brake``: how the vehicle
+    brakes (:class:`~obstacles.braking.BrakeModel`; the default, the paper's ideal
+    vehicle, stops at once); each check is extended by the flight it needs to stop
+    from the step's speed, plus ``stop_time_s`` (a delay before the brake takes hold,
+    e.g. the daemon's loop); what a link adds on top of it is measured while flying
+    and given to each step (``extra_stop_s``). ``lagged``:
     check the lag fan between the flown velocity and the setpoint. ``n_angle``:
     candidates per angle axis within the rate limits; ``n_sphere``: directions tried
     when the angles are free.
@@ -123,6 +132,7 @@ class GuardConfig:
     radius_m: float
     detection_range_m: float = 30.0
     stop_time_s: float = 0.0
+    brake: BrakeModel = field(default_factory=BrakeModel)
     lagged: bool = False
     n_angle: int = 5
     n_sphere: int = 48
@@ -174,10 +184,18 @@ class Guard:
         self.prefilter = (GuardPrefilter(occupancy, self._fence)
                           if config.prefilter else None)
 
-    def stop_time_s(self, extra_stop_s: float = 0.0) -> float:
-        """The stop time of this step: the configured one plus ``extra_stop_s``, what
-        the link adds (measured by the caller, e.g. the daemon's round trip)."""
-        return self.config.stop_time_s + extra_stop_s
+    def stop_time_s(self, speed_m_s: float, extra_stop_s: float = 0.0) -> float:
+        """The stop time of a step at ``speed_m_s``: the flight braking takes, as time
+        at that speed (:meth:`~obstacles.braking.BrakeModel.stop_time_s`), plus the
+        configured delay and ``extra_stop_s``, what the link adds (measured by the
+        caller, e.g. the daemon's round trip)."""
+        cfg = self.config
+        return cfg.brake.stop_time_s(speed_m_s) + cfg.stop_time_s + extra_stop_s
+
+    def stop_times_s(self, speed_m_s: np.ndarray, extra_stop_s: float = 0.0) -> np.ndarray:
+        """:meth:`stop_time_s` of each element, the same floats."""
+        cfg = self.config
+        return cfg.brake.stop_times_s(speed_m_s) + cfg.stop_time_s + extra_stop_s
 
     def step_is_free(self, p_m: np.ndarray, v_flown: np.ndarray, v_sp: np.ndarray,
                      Ts: float, ahead_s: float = 0.0, extra_stop_s: float = 0.0) -> bool:
@@ -185,13 +203,14 @@ class Guard:
         setpoint's ray for ``ahead_s`` more seconds (capped at the detection range)?
 
         Ideal vehicle: one capsule along ``v_sp``. Lagged vehicle: the path while the
-        setpoint is held for ``T = Ts + stop time`` (:meth:`stop_time_s`) lies in the triangle
-        ``p + a v_sp + b v_flown`` (``a, b >= 0``, ``a + b <= T``), covered by a fan of
-        inflated capsules (module notes); then the ray along ``v_sp``."""
+        setpoint is held for ``T = Ts + stop time`` (:meth:`stop_time_s` at the faster
+        of ``v_sp`` and ``v_flown``) lies in the triangle ``p + a v_sp + b v_flown``
+        (``a, b >= 0``, ``a + b <= T``), covered by a fan of inflated capsules (module
+        notes); then the ray along ``v_sp``."""
         cfg, occ = self.config, self.map
         r = cfg.radius_m
-        T = Ts + self.stop_time_s(extra_stop_s)
         speed = float(np.linalg.norm(v_sp))
+        T = Ts + self.stop_time_s(max(speed, float(np.linalg.norm(v_flown))), extra_stop_s)
         reach_s = T + ahead_s
         if speed * reach_s > cfg.detection_range_m:
             reach_s = max(T, cfg.detection_range_m / speed)
@@ -256,12 +275,21 @@ class Guard:
             return True
         return bool(np.all(p_m >= f[0]) and np.all(p_m <= f[1]))
 
-    def ahead_s(self, limits: RateLimits, extra_stop_s: float = 0.0) -> float:
-        """How far ahead a step should be clear to turn away in time: a quarter turn at
-        the slower of M1, M2 (0 when turns are instant), and at least the stop time."""
+    def ahead_s(self, limits: RateLimits, speed_m_s: float, extra_stop_s: float = 0.0,
+                Ts: float = 0.0, within_m: float = math.inf) -> float:
+        """How far ahead a step at ``speed_m_s`` should be clear to turn away in time: a
+        quarter turn at the slower of M1, M2 (0 when turns are instant), and at least
+        the stop time; but not beyond ``within_m``, the distance to the point the step
+        heads for (the target, the plan's look-ahead point), which the vehicle reaches
+        or turns at first (the step and its stop are always checked, ``Ts``: the step)."""
         m = min(limits.M1_rad_s, limits.M2_rad_s)
-        turn = 0.0 if math.isinf(m) or m <= 0.0 else (math.pi / 2) / m
-        return max(turn, self.stop_time_s(extra_stop_s))
+        turn = 0.0 if math.isinf(m) or m <= 0.0 else TURN_AHEAD / m
+        stop = self.stop_time_s(speed_m_s, extra_stop_s)
+        ahead = max(turn, stop)
+        v = abs(float(speed_m_s))
+        if v > 0.0 and math.isfinite(within_m):
+            ahead = min(ahead, max(within_m / v - (Ts + stop), 0.0))
+        return ahead
 
     def _commands(self, prev: FlightState, proposed: FlightState, limits: RateLimits,
                   Ts: float, toward: np.ndarray) -> np.ndarray:
@@ -332,7 +360,8 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
                 else time.perf_counter() + guard.config.time_budget_s)
     p_m = np.asarray(p_m, dtype=float)
     v_flown = np.asarray(v_flown, dtype=float)
-    ahead = guard.ahead_s(limits, extra_stop_s)
+    goal = float(np.linalg.norm(np.asarray(target_p_m, dtype=float) - p_m))
+    ahead = guard.ahead_s(limits, proposed.v_m_s, extra_stop_s, Ts, goal)
     if guard.step_is_free(p_m, v_flown, proposed.velocity, Ts, ahead, extra_stop_s):
         return GuardDecision(proposed, GuardAction.CLEAR, 1)
 
@@ -344,10 +373,10 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
     u_prop = v_prop / max(float(np.linalg.norm(v_prop)), 1e-12)
     if occ.sweep_hits(p_m, p_m, cfg.radius_m):  # inside the margin: escape
         cands = guard._candidates(prev, proposed, limits, Ts, toward)
-        best = _best_escape(guard, cands, p_m, toward, Ts, deadline)
+        best = best_escape(guard, cands, p_m, toward, Ts, deadline)
         if best is None:
-            return GuardDecision(_kept_in(guard, p_m, prev, cands[-1], limits, Ts,
-                                          extra_stop_s), GuardAction.TRAPPED, 1 + len(cands))
+            return _brake(guard, (p_m, v_flown, prev, cands[-1], limits, Ts, extra_stop_s,
+                                  u_prop, deadline), 1 + len(cands))
         return GuardDecision(best, GuardAction.ESCAPE, 1 + len(cands))
     # the best CLEAR_CHECKS candidates must be clear ahead, else the best SAFE_CHECKS
     # merely safe (a bounded cost per step: the daemon's loop), else the brake
@@ -355,39 +384,30 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
              else ((0.0, SAFE_CHECKS),))
     args = (p_m, v_flown, prev, proposed, limits, Ts, toward, u_prop, tiers, extra_stop_s,
             deadline)
-    found = None if guard.prefilter is None else search_prefiltered(guard, *args)
-    best, brake, checked = _search(guard, *args) if found is None else found
+    best, brake, checked = _searched(guard, args)
     if best is brake:
         return GuardDecision(brake, GuardAction.BRAKE, checked)
     if best is not None:
         guard._side = best.velocity / max(best.v_m_s, 1e-12)
         return GuardDecision(best, GuardAction.AVOID, checked)
-    return GuardDecision(_kept_in(guard, p_m, prev, brake, limits, Ts, extra_stop_s),
-                         GuardAction.TRAPPED, checked)
+    return _brake(guard, (p_m, v_flown, prev, brake, limits, Ts, extra_stop_s, u_prop,
+                          deadline), checked)
 
 
-def _kept_in(guard: Guard, p_m: np.ndarray, prev: FlightState, brake: FlightState,
-             limits: RateLimits, Ts: float, extra_stop_s: float) -> FlightState:
-    """The trapped brake (``v_min`` along the heading, eq 3), turned away from the
-    floor and the fence when its stop would cross them: of the brake-speed commands
-    along the axes and the guard's sphere of directions, limited by eq 3 from
-    ``prev``, the one whose stop point lies deepest inside. Without this a vehicle
-    trapped heading down crept under the floor at ``v_min``, and one trapped heading
-    at the fence crept into it (the fence action ended the run)."""
-    T = Ts + guard.stop_time_s(extra_stop_s)
-    p = np.asarray(p_m, dtype=float)
-    here = guard.keep_in_depth(p)
+def _brake(guard: Guard, args: tuple[Any, ...], checked: int) -> GuardDecision:
+    """Nothing free: :func:`~obstacles.guard_trapped.kept_in`'s brake, ``brake`` when
+    it certified one (a free creep at ``v_min``), else ``trapped``."""
+    flight, certified = kept_in(guard, *args)
+    return GuardDecision(flight, GuardAction.BRAKE if certified else GuardAction.TRAPPED,
+                         checked)
 
-    def depth(fs: FlightState) -> float:
-        return guard.keep_in_depth(p + fs.velocity * T)
 
-    if depth(brake) >= min(here, 0.0):
-        return brake
-    speed = max(brake.v_m_s, 1e-9)
-    dirs = np.vstack([np.eye(3), -np.eye(3), guard._sphere])
-    turned = [apply_limits(prev, speed * u, limits, Ts)[0] for u in dirs]
-    best = max(turned, key=depth)
-    return best if depth(best) > depth(brake) else brake
+def _searched(guard: Guard, args: tuple[Any, ...]
+              ) -> tuple[FlightState | None, FlightState, int]:
+    """:func:`search_prefiltered` when the prefilter is on and takes the step, else
+    :func:`_search`: ``(best or None, brake, checked)``."""
+    found = None if guard.prefilter is None else search_prefiltered(guard, *args)
+    return _search(guard, *args) if found is None else found
 
 
 def _rank_key(guard: Guard, toward: np.ndarray, u_prop: np.ndarray
@@ -435,7 +455,9 @@ def _search(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightStat
             if time.perf_counter() > deadline:
                 break  # out of time: the brake, uncertified ("trapped")
             checked += 1
-            if guard.step_is_free(p_m, v_flown, f.velocity, Ts, look, extra_stop_s):
+            # the brake brakes from now: its stop, not a step and then the stop
+            ts = 0.0 if f is brake else Ts
+            if guard.step_is_free(p_m, v_flown, f.velocity, ts, look, extra_stop_s):
                 best = f
                 break
         if best is not None or time.perf_counter() > deadline:
@@ -466,21 +488,3 @@ def search_prefiltered(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray,
     score = rank_batch(V, batch.v_m_s, toward, u_prop, guard._side)
     return search_bulk(guard, p_m, v_flown, prev, limits, Ts, cmds, V, score,
                        _rank_key(guard, toward, u_prop), tiers, extra_stop_s, deadline)
-
-
-def _best_escape(guard: Guard, cands: list[FlightState], p_m: np.ndarray,
-                 toward: np.ndarray, Ts: float, deadline: float) -> FlightState | None:
-    """Inside the margin: the candidate whose step ends with the most clearance (beyond
-    the detection range: the most closing speed); the best so far when time runs out."""
-    occ, cfg = guard.map, guard.config
-    best, best_score = None, -math.inf
-    for f in cands:
-        if best is not None and time.perf_counter() > deadline:
-            break  # out of time: the best escape so far
-        v = f.velocity
-        score = occ.clearance_m(p_m + v * Ts, max_range_m=cfg.detection_range_m)
-        if math.isinf(score):
-            score = cfg.detection_range_m + float(v @ toward) * Ts
-        if score > best_score:
-            best, best_score = f, score
-    return best

@@ -74,7 +74,7 @@ class Capsules:
     stops: np.ndarray  # (K, 3): where the ray is at T (the fence's check of the ray)
 
 
-def _norm(v: np.ndarray) -> np.ndarray:
+def norm_rows(v: np.ndarray) -> np.ndarray:
     """Row norms of ``(..., 3)``, summed in the order ``np.linalg.norm`` sums a 3-vector."""
     return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
 
@@ -103,24 +103,26 @@ def _fan_gap(fe: np.ndarray, n: np.ndarray) -> np.ndarray:
     return np.max(np.where(use, g, 0.0), axis=1)
 
 
-def fan_capsules(V: np.ndarray, v_flown: np.ndarray, T: float, look: float, r: float,
-                 detection_range_m: float, lagged: bool) -> Capsules:
+def fan_capsules(V: np.ndarray, v_flown: np.ndarray, T: np.ndarray | float, look: float,
+                 r: float, detection_range_m: float, lagged: bool) -> Capsules:
     """What :meth:`obstacles.avoidance.Guard.step_is_free` checks for each row of ``V``
-    (``(K, 3)`` setpoint velocities), ``T`` = ``Ts`` + stop time, ``look`` = ``ahead_s``."""
+    (``(K, 3)`` setpoint velocities), ``T`` = ``Ts`` + stop time (one, or one per row:
+    the stop time depends on the speed), ``look`` = ``ahead_s``."""
     V = np.asarray(V, dtype=float)
     K, M = len(V), MAX_FAN + 1
-    speed = _norm(V)
+    T = np.broadcast_to(np.asarray(T, dtype=float), (K,))
+    speed = norm_rows(V)
     reach = T + look
     with np.errstate(divide="ignore", invalid="ignore"):
         over = speed * reach > detection_range_m
         reach_k = np.where(over, np.maximum(T, detection_range_m / speed), reach)
     ray = V * reach_k[:, None]
-    stops = V * T
+    stops = V * T[:, None]
     if not lagged:
         return Capsules(ray[:, None, :], np.full((K, 1), r), np.ones((K, 1), dtype=bool),
                         np.zeros(K, dtype=bool), stops)
     dv = np.asarray(v_flown, dtype=float)[None, :] - V
-    edge = _norm(dv) * T
+    edge = norm_rows(dv) * T
     fan = edge > 1e-9
     q = edge / r
     n = np.minimum(MAX_FAN, np.maximum(1, np.ceil(q))).astype(np.int64)
@@ -129,7 +131,8 @@ def fan_capsules(V: np.ndarray, v_flown: np.ndarray, T: float, look: float, r: f
     unsure = (np.abs(edge - 1e-9) <= 1e-15) | (
         fan & (rq >= 1) & (rq <= MAX_FAN - 1) & (np.abs(q - rq) <= _REL * np.maximum(q, 1.0)))
     frac = np.arange(M)[None, :] / n[:, None]  # (K, M): the scalar's j / n
-    fe = T * (V[:, None, :] + frac[..., None] * dv[:, None, :])  # points of the far edge
+    # the points of the far edge
+    fe = T[:, None, None] * (V[:, None, :] + frac[..., None] * dv[:, None, :])
     gap = np.where(fan, _fan_gap(fe, n), 0.0)
     fe[:, 0] = ray
     j = np.arange(M)[None, :]

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from guidance.limits import FlightState, RateLimits, apply_limits
-from obstacles.guard_prefilter import FREE, HIT, UNSURE, fan_capsules
+from obstacles.guard_prefilter import FREE, HIT, UNSURE, fan_capsules, norm_rows
 
 __all__ = ["CHUNKS", "TIE_REL", "search_bulk"]
 
@@ -49,8 +49,8 @@ def _groups(score: np.ndarray, order: np.ndarray) -> list[int]:
     return np.concatenate([[0], np.cumsum(~tie)]).tolist()
 
 
-def _classify(guard: Any, p_m: np.ndarray, V: np.ndarray, v_flown: np.ndarray, T: float,
-              look: float) -> np.ndarray | None:
+def _classify(guard: Any, p_m: np.ndarray, V: np.ndarray, v_flown: np.ndarray,
+              T: np.ndarray, look: float) -> np.ndarray | None:
     cfg = guard.config
     return guard.prefilter.classify(p_m, fan_capsules(V, v_flown, T, look, cfg.radius_m,
                                                       cfg.detection_range_m, cfg.lagged))
@@ -87,7 +87,9 @@ def search_bulk(guard: Any, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightSt
     for _, budget in tiers:  # a group across a budget decides who is inside it
         if 0 < budget < K and grp[budget - 1] == grp[budget]:
             resolve(budget)
-    pf, T = guard.prefilter, Ts + guard.stop_time_s(extra_stop_s)
+    pf = guard.prefilter  # T per candidate, at the faster of it and the flown velocity
+    T = Ts + guard.stop_times_s(np.maximum(norm_rows(V), float(np.linalg.norm(v_flown))),
+                                extra_stop_s)
     # the last step walked past the first chunk (at a trap): classify whole tiers at once
     chunks = CHUNKS if pf.last_reach < CHUNKS[0] else ()
     best, checked = None, 1
@@ -101,14 +103,14 @@ def search_bulk(guard: Any, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightSt
                 break  # out of time: the brake, uncertified ("trapped")
             checked += 1
             if pos == n:
-                if guard.step_is_free(p_m, v_flown, state(K).velocity, Ts, look,
-                                      extra_stop_s):
+                # the brake brakes from now: its stop, not a step and then the stop
+                if guard.step_is_free(p_m, v_flown, state(K).velocity, 0.0, look, extra_stop_s):
                     best = state(K)
                 break
             i = order[pos]
             if st[i] == _UNSEEN:  # classify the chunk from here
                 ids = order[pos:min(n, next((c for c in chunks if c > pos), n))]
-                got = _classify(guard, p_m, V[ids], v_flown, T, look)
+                got = _classify(guard, p_m, V[ids], v_flown, T[ids], look)
                 if got is None and tier == 0 and pos == 0:
                     return None
                 st[ids] = UNSURE if got is None else got

@@ -36,7 +36,7 @@ from companion.navigation.outcomes import FAILSAFE_OUTCOMES, Outcome
 from companion.navigation.planning import planning_rule
 from companion.navigation.scoring import EngagementScore
 from companion.navigation.step import nav_params
-from companion.navigation.world import guard_for, map_spec, occupancy_for, stop_time_s
+from companion.navigation.world import guard_for, map_spec, occupancy_for
 from obstacles.occupancy import OccupancyMap
 
 __all__ = [
@@ -107,11 +107,10 @@ async def run_companion(cfg: RunConfig, stop: asyncio.Event | None = None) -> Ru
     period = 1.0 / cfg.rate_hz
     occ, planner = _map_and_planner(cfg)
     # a real autopilot lags its setpoints: guard the lag fan, and leave room to stop for
-    # the vehicle's lag plus two loop periods; the link's measured round trip (the
+    # the vehicle's braking plus two loop periods; the link's measured round trip (the
     # telemetry's age on arrival and the setpoint's delay) is each step's extra input
-    guard = guard_for(mission, spec, occ, lagged=True,
-                      stop_time=stop_time_s(spec) + 2.0 * period,
-                      time_budget_s=GUARD_BUDGET_PERIODS * period)
+    guard = guard_for(mission, spec, occ, lagged=True, stop_time=2.0 * period,
+                      time_budget_s=GUARD_BUDGET_PERIODS * period, sample_time_s=period)
     fence = None if mission.geofence is None else mission.geofence.bounds_m
     planning = None if planner is None else planning_rule(mission)
     nav = Navigator(nav_params(spec, period, guard=guard, fence_m=fence, planning=planning),

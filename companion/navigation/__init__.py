@@ -48,10 +48,10 @@ from companion.navigation.step import (
 )
 from companion.navigation.world import (
     body_contact,
+    brake_model,
     guard_for,
     map_spec,
     occupancy_for,
-    stop_time_s,
 )
 
 __all__ = [
@@ -74,6 +74,7 @@ __all__ = [
     "UnsupportedFeature",
     "arrival_entry",
     "body_contact",
+    "brake_model",
     "build_law",
     "check_supported",
     "choose_mode",
@@ -90,7 +91,6 @@ __all__ = [
     "planning_rule",
     "replanner_for",
     "replanner_from_spec",
-    "stop_time_s",
     "target_path",
     "target_trajectory",
 ]

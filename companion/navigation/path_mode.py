@@ -22,6 +22,7 @@ command through the same limits (M1/M2) and the collision guard as the law's.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -149,11 +150,13 @@ def _follow(plan: Plan, p: np.ndarray, rule: PlanningRule, occupancy: OccupancyM
 
 
 def path_speed_scale(occupancy: OccupancyMap, radius_m: float, p_V: np.ndarray,
-                     v_cmd: np.ndarray, reach_s: float, range_m: float) -> float:
+                     v_cmd: np.ndarray, reach_s: Callable[[float], float],
+                     range_m: float) -> float:
     """The factor (1, 1/2 or 1/4) path following's speed is cut by in clutter: the
-    largest for which the ray ``reach_s`` of flight along ``v_cmd`` (capped at
-    ``range_m``, the detection range) is free. ``reach_s`` is the guard's own (step +
-    stop time + the time to turn away, :meth:`obstacles.avoidance.Guard.ahead_s`), so
+    largest for which the ray ``reach_s(speed)`` of flight along ``v_cmd`` (capped at
+    ``range_m``, the detection range) is free. ``reach_s`` is the guard's own at that
+    speed (step + stop time + the time to turn away,
+    :meth:`obstacles.avoidance.Guard.ahead_s`), so
     a command on a plan that turns just beyond its look-ahead point is not refused by
     the guard for a trunk it would never reach; at most ``PATH_SPEED_HALVINGS`` + 1
     checks of the guard's query."""
@@ -164,7 +167,7 @@ def path_speed_scale(occupancy: OccupancyMap, radius_m: float, p_V: np.ndarray,
         return 1.0
     scale = 1.0
     for _ in range(PATH_SPEED_HALVINGS):
-        length = min(scale * speed * reach_s, range_m)
+        length = min(scale * speed * reach_s(scale * speed), range_m)
         if segment_free(occupancy, p, p + v * (length / speed), radius_m):
             return scale
         scale *= 0.5

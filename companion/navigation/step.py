@@ -160,9 +160,13 @@ def _mode_command(params: NavParams, p_V: np.ndarray, target: TargetEstimate,
     v_cmd = law_cmd if choice.v_cmd is None else choice.v_cmd
     toward = target.p_m if choice.toward_m is None else choice.toward_m
     if choice.mode != NavMode.BRAKE and float(np.linalg.norm(v_cmd)) > 0.0:
-        reach = params.Ts + g.stop_time_s(extra_stop_s) + g.ahead_s(params.limits,
-                                                                    extra_stop_s)
-        v_cmd = v_cmd * path_speed_scale(g.map, g.config.radius_m, p_V, v_cmd, reach,
+        goal = float(np.linalg.norm(np.asarray(toward, dtype=float) - p_V))
+
+        def reach_s(speed: float) -> float:
+            return (params.Ts + g.stop_time_s(speed, extra_stop_s)
+                    + g.ahead_s(params.limits, speed, extra_stop_s, params.Ts, goal))
+
+        v_cmd = v_cmd * path_speed_scale(g.map, g.config.radius_m, p_V, v_cmd, reach_s,
                                          g.config.detection_range_m)
     return v_cmd, toward, choice.mode
 

@@ -9,9 +9,8 @@ import numpy as np
 
 from companion.mission.model import MapSpec, Mission, VehicleSpec
 from obstacles.avoidance import Guard, GuardConfig
+from obstacles.braking import BrakeModel
 from obstacles.occupancy import OccupancyMap, mission_map
-
-STOP_TIME_CONSTANTS = 3.0  # a first-order lag has shed 95 % of a velocity change by then
 
 
 def map_spec(mission: Mission) -> MapSpec:
@@ -23,27 +22,28 @@ def occupancy_for(mission: Mission, backend: str = "auto") -> OccupancyMap | Non
     return mission_map(mission.obstacles, mission.map, backend=backend)
 
 
-def stop_time_s(vehicle: VehicleSpec) -> float:
-    """How long the vehicle needs to follow a velocity change (its lag), s."""
+def brake_model(vehicle: VehicleSpec, sample_time_s: float) -> BrakeModel:
+    """How the vehicle brakes (:mod:`obstacles.braking`): its lag and acceleration bound
+    from ``dynamics``, to ``v_min``, integrated at ``sample_time_s``."""
     dyn = vehicle.dynamics
-    t = STOP_TIME_CONSTANTS * dyn.time_constant_s
-    if dyn.max_accel_m_s2 is not None and dyn.max_accel_m_s2 > 0.0:
-        assert vehicle.limits is not None  # the loader fills every vehicle's limits
-        t = max(t, vehicle.limits.v_max_m_s / dyn.max_accel_m_s2)
-    return t
+    assert vehicle.limits is not None  # the loader fills every vehicle's limits
+    return BrakeModel(dyn.time_constant_s, dyn.max_accel_m_s2, vehicle.limits.v_min_m_s,
+                      sample_time_s)
 
 
 def guard_for(mission: Mission, vehicle: VehicleSpec, occupancy: OccupancyMap | None,
-              lagged: bool | None = None, stop_time: float | None = None,
-              time_budget_s: float | None = None) -> Guard | None:
-    """A vehicle's guard: radius = body radius + ``map.safety_margin``.
+              lagged: bool | None = None, stop_time: float = 0.0,
+              time_budget_s: float | None = None,
+              sample_time_s: float | None = None) -> Guard | None:
+    """A vehicle's guard: radius = body radius + ``map.safety_margin``, the stop margin
+    of :func:`brake_model` (at ``sample_time_s``, default the mission's).
 
     ``lagged`` (default: the vehicle model has a lag or an acceleration bound) turns on
     the lag fan; the daemon, flying a real autopilot, always passes True, its
-    response time as ``stop_time`` and a ``time_budget_s`` below its loop period. With
-    a ``geofence`` the guard keeps the vehicle inside it as it keeps it above the
-    floor (its faces are walls: a vehicle inside never gets a setpoint whose swept
-    step, lag and stop margin leave it)."""
+    loop's delay as ``stop_time`` (added to the braking) and a ``time_budget_s`` below
+    its loop period. With a ``geofence`` the guard keeps the vehicle inside it as it
+    keeps it above the floor (its faces are walls: a vehicle inside never gets a
+    setpoint whose swept step, lag and stop margin leave it)."""
     if occupancy is None:
         return None
     spec = map_spec(mission)
@@ -53,7 +53,9 @@ def guard_for(mission: Mission, vehicle: VehicleSpec, occupancy: OccupancyMap | 
     cfg = GuardConfig(
         radius_m=vehicle.radius_m + spec.safety_margin_m,
         detection_range_m=spec.detection_range_m,
-        stop_time_s=stop_time_s(vehicle) if stop_time is None else stop_time,
+        stop_time_s=stop_time,
+        brake=brake_model(vehicle, mission.sample_time_s if sample_time_s is None
+                          else sample_time_s),
         lagged=lagged,
         time_budget_s=time_budget_s,
         keep_in_m=None if mission.geofence is None else _box(mission.geofence.bounds_m),

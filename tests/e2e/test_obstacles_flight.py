@@ -25,14 +25,17 @@ def test_example4_over_mavlink_zero_contacts(tmp_path):
     """The paper's Example 4 (spheres on the offline path, 70 m/s, ~130-150 s) flown by
     the daemon against the harness: intercept, zero contacts, every step guarded."""
     mission = load_mission(MISSIONS / "paper" / "example4.yaml")
-    report, harness = run_virtual(demo_engagement(mission, log_dir=tmp_path), 360.0)
+    # at 20 Hz, twice the paper's rate (Ts = 0.1 s): 2,700-3,000 steps, not 7,000 at
+    # the default 50 Hz, which made this the suite's longest test (about 100-220 s)
+    report, harness = run_virtual(demo_engagement(mission, log_dir=tmp_path, rate_hz=20.0),
+                                  360.0)
     s = report.summary()["vehicles"][0]
     assert report.outcome == "intercepted", report.outcome
     assert harness["obstacles"]["contacts"] == 0, harness["obstacles"]
     assert harness["obstacles"]["min_clearance_m"] > 0.0
     assert s["collisions"] == 0 and s["min_clearance_m"] > 0.0, s
     # the guard checked every step against the map (its decisions are logged); whether
-    # it must swerve depends on the path, which over MAVLink (50 Hz, the IMM tracker on
+    # it must swerve depends on the path, which over MAVLink (20 Hz, the IMM tracker on
     # the paper's dithering target) is not the offline one: the wall test below is the
     # one that cannot be passed without avoiding
     assert sum(report.guard_actions.values()) == report.guidance_steps

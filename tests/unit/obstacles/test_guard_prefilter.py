@@ -18,6 +18,7 @@ from companion.navigation.world import occupancy_for
 from companion.sim.offline import simulate
 from guidance.limits import FlightState, RateLimits
 from obstacles.avoidance import Guard, GuardAction, GuardConfig, guard_step
+from obstacles.braking import BrakeModel
 from obstacles.brute_force import capsule_hits
 from obstacles.decomposition import decompose
 from obstacles.fcl_map import FCL_SLACK_M
@@ -139,12 +140,18 @@ def test_a_prefilter_that_wrongly_says_free_is_caught():
         check_sure_answers(pf, all_free, occ, brute, np.random.default_rng(0), 60)
 
 
+# the ideal vehicle, a lag, an acceleration bound, both: the stop time varies with speed
+BRAKES = (BrakeModel(), BrakeModel(0.3, None, 0.5, 0.05), BrakeModel(0.0, 6.0, 0.5, 0.05),
+          BrakeModel(0.3, 8.0, 0.5, 0.05))
+
+
 def _random_step(rng: np.random.Generator, occ: object) -> tuple[GuardConfig, dict]:
     """A guard configuration (a third with a keep-in box) and one step's arguments
     near the obstacles."""
     box = None if rng.integers(0, 3) else tuple(tuple(float(x) for x in b) for b in KEEP_IN)
+    brake = BRAKES[int(rng.integers(0, len(BRAKES)))]
     cfg = GuardConfig(radius_m=1.5, detection_range_m=float(rng.choice([20.0, 30.0])),
-                      stop_time_s=float(rng.choice([0.0, 0.3, 0.9])),
+                      stop_time_s=float(rng.choice([0.0, 0.3, 0.9])), brake=brake,
                       lagged=bool(rng.integers(0, 2)), keep_in_m=box)
     finite = bool(rng.integers(0, 4))
     limits = RateLimits(0.5, 12.0, 1.0 if finite else math.inf, 1.2 if finite else math.inf)
@@ -175,7 +182,8 @@ def test_the_guard_decides_the_same_with_and_without_the_prefilter():
         guards: dict[tuple, tuple[Guard, Guard]] = {}
         for _ in range(160):
             cfg, step = _random_step(rng, occ)
-            key = (cfg.detection_range_m, cfg.stop_time_s, cfg.lagged, cfg.keep_in_m)
+            key = (cfg.detection_range_m, cfg.stop_time_s, cfg.brake, cfg.lagged,
+                   cfg.keep_in_m)
             if key not in guards:
                 guards[key] = (Guard(occ, cfg), Guard(occ, dataclasses.replace(cfg,
                                                                                 prefilter=False)))
@@ -206,7 +214,8 @@ def test_over_the_box_cap_the_guard_falls_back_to_the_scalar_path():
 
 
 def _wall_gap_mission() -> object:
-    """A wall across the approach with a gap beside the line of sight, a lagged vehicle."""
+    """A wall across the approach with a gap beside the line of sight, a lagged vehicle
+    without the planner."""
     m = {
         "name": "gap", "sample_time": 0.05, "max_time": 14, "capture_radius": 1.0,
         "vehicles": [{"name": "v", "position": [0, 0, 30], "speed": 12, "radius": 0.5,
@@ -218,7 +227,8 @@ def _wall_gap_mission() -> object:
         "obstacles": [{"box": {"center": [40, -43, 40], "size": [2, 114, 80]}},
                       {"box": {"center": [40, 67, 40], "size": [2, 66, 80]}}],
         "map": {"resolution": 1.0, "bounds": [[-20, -110, 0], [140, 110, 90]],
-                "safety_margin": 1.0, "detection_range": 30},
+                "safety_margin": 1.0, "detection_range": 30,
+                "planner": {"enabled": False}},  # the guard alone: it avoids on many steps
     }
     return parse_mission_text(yaml.safe_dump(m), "<gap>")
 

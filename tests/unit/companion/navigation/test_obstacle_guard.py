@@ -40,13 +40,15 @@ def _mission(obstacles: list[dict], **over) -> object:
 
 def _sent_steps_touching(res, occ) -> list[int]:
     """Indices of sent steps whose swept *commanded* segment (body + margin) touches an
-    occupied cell, by brute force over every occupied box."""
+    occupied cell, by brute force over every occupied box (certified steps only)."""
     boxes = occ.occupied_boxes
     r = res.mission.vehicles[0].radius_m + res.mission.map.safety_margin_m
     Ts = res.mission.sample_time_s
     bad = []
     for i, s in enumerate(res.vehicles[0].steps):
-        if s.guard_action == "trapped":
+        # an uncertified brake, and the escape from the margin it may have crept into
+        # at v_min (the margin, not the body: the callers assert the clearance)
+        if s.guard_action in ("trapped", "escape"):
             continue
         if capsule_hits(s.p_V, s.p_V + Ts * s.v_setpoint, r, boxes):
             bad.append(i)
@@ -116,8 +118,14 @@ OBSTACLE_MISSIONS = [MISSIONS / "paper" / "example4.yaml",
                      *sorted((MISSIONS / "obstacles").glob("*.yaml"))]
 
 
+# issue 15's missions, which need the global plan (path following)
+PLANNED = ("narrow_gap", "u_trap", "window", "maze_two_floor", "urban_canyon",
+           "forest_fast", "wall_gap16")
+
+
 def test_the_obstacle_missions_are_all_there():
     assert len(OBSTACLE_MISSIONS) >= 12, [p.name for p in OBSTACLE_MISSIONS]
+    assert set(PLANNED) <= {p.stem for p in OBSTACLE_MISSIONS}
 
 
 # one test per mission, so that pytest-xdist spreads them over the workers
@@ -139,6 +147,8 @@ def test_every_obstacle_mission_is_intercepted_without_contact(path):
     # never have to act)
     assert (sum(run.guard_actions.get(a, 0) for a in ("avoid", "brake"))
             + run.nav_modes.get("path", 0)) > 0, path.name
+    if path.stem in PLANNED:  # issue 15's: the wall cannot be passed on the line of sight
+        assert run.nav_modes.get("path", 0) > 0 and run.plans > 0, run.summary()
     brute = map_from_decomposition(occ.decomposition, "brute_force")
     assert _sent_steps_touching(res, brute) == [], path.name
 
@@ -156,7 +166,7 @@ def test_the_guards_time_budget_brakes_rather_than_search_late():
     spec = mission.vehicles[0]
     occ = occupancy_for(mission)
     guard = guard_for(mission, spec, occ)
-    p = np.array([40.0, 0.0, 30.0])  # 19 m before the wall (x = 59), heading into it
+    p = np.array([45.0, 0.0, 30.0])  # 14 m before the wall (x = 59), heading into it
     prev = FlightState.from_velocity(np.array([10.0, 0.0, 0.0]))
     out = guard.step(p, prev.velocity, prev, prev, spec.limits, 0.05, np.array([150.0, 0, 30]))
     assert out.action == "avoid" and out.checked > 1, out
@@ -167,7 +177,7 @@ def test_the_guards_time_budget_brakes_rather_than_search_late():
 
 
 def test_the_daemon_widens_the_guard_by_what_the_link_adds():
-    """Stop time = base + round trip + the run of lost setpoints to expect; with no
+    """Stop time = braking + base + round trip + the run of lost setpoints to expect; with no
     reply in time but losses measured, the round trip is taken as RTT_MAX_S. The link's
     share is an input of each step: the guard's configuration is never changed."""
     from companion.daemon.link_delay import LinkDelay
@@ -184,12 +194,16 @@ def test_the_daemon_widens_the_guard_by_what_the_link_adds():
         return VehicleStatus(True, True, "offboard", False, "px4", 0.1,
                              link_rtt_s=rtt, link_loss=loss)
 
-    assert guard.stop_time_s(delay.extra_stop_s(status(None, None))) == 1.0  # nothing yet
-    assert guard.stop_time_s(delay.extra_stop_s(status(0.4, 0.0))) == pytest.approx(1.4)
+    def stop(st):  # at 10 m/s: the braking, the configured 1 s and the link's share
+        return guard.stop_time_s(10.0, delay.extra_stop_s(st))
+
+    base = guard.config.brake.stop_time_s(10.0) + 1.0
+    assert guard.config.brake.stop_time_s(10.0) > 0.0  # the vehicle lags: it brakes
+    assert stop(status(None, None)) == base  # nothing yet
+    assert stop(status(0.4, 0.0)) == pytest.approx(base + 0.4)
     # 0.5**10 < 1e-3
-    assert guard.stop_time_s(delay.extra_stop_s(status(0.4, 0.5))) == pytest.approx(
-        1.4 + 10 * 0.02)
-    assert guard.stop_time_s(delay.extra_stop_s(status(None, 0.9))) > 1.0 + RTT_MAX_S
+    assert stop(status(0.4, 0.5)) == pytest.approx(base + 0.4 + 10 * 0.02)
+    assert stop(status(None, 0.9)) > base + RTT_MAX_S
     assert delay.rtt_max_s == pytest.approx(RTT_MAX_S)
     assert guard.config.stop_time_s == 1.0  # the configuration is the one it was built with
 
@@ -223,7 +237,7 @@ def test_the_link_delay_enters_the_step_as_an_input():
 
 
 def _fenced_wall(fence: bool) -> object:
-    """A wall from the ground to the map's top (z = 20) with a gap beside the line of
+    """A wall from the ground to the map's top (z = 20) with a gap 45 m off the line of
     sight, a lagged vehicle, the reactive guard alone (no planner); with ``fence`` a
     geofence one metre outside the map (hold)."""
     m = {"name": "fenced", "sample_time": 0.05, "max_time": 20, "capture_radius": 1.0,
@@ -233,7 +247,7 @@ def _fenced_wall(fence: bool) -> object:
                        "guidance": {"law": "parallel"}}],
          "target": {"position": [90, 0, 10], "speed": 2, "flight_path_angle": "0",
                     "heading": "0"},
-         "obstacles": [{"box": {"center": [41, -15, 10], "size": [2, 90, 20]}}],
+         "obstacles": [{"box": {"center": [41, -7.5, 10], "size": [2, 105, 20]}}],
          "map": {"resolution": 1.0, "bounds": [[-20, -60, 0], [140, 60, 20]],
                  "safety_margin": 1.0, "detection_range": 30,
                  "planner": {"enabled": False}}}

@@ -1,51 +1,15 @@
-"""Every planning mission of issue 15 is intercepted offline with zero contacts through
-the two modes (docs/spec/guidance-math.md §14): the narrow gap off the line of sight,
-the U-trap deeper than the detection range, the window above the line of sight, the
-two-floor maze, the urban canyon, the fast forest and the 16 m gap the issue was
-filed on. Every sent step is free by brute force (the brute-force map over every
-occupied box), and path following was used."""
+"""Issue 15's planning missions offline, beyond what every obstacle mission shows
+(tests/unit/companion/navigation/test_obstacle_guard.py flies them all: intercept, no
+contact by brute force, path following used): the controls without the planner, the
+plan's effect on the narrow gap, the obstacle-aware oracle."""
 
 from __future__ import annotations
 
-import pytest
 import yaml
 from helpers.paths import MISSIONS
 
 from companion.mission.loader import load_mission, parse_mission_text
-from companion.navigation.world import occupancy_for
 from companion.sim.offline import simulate
-from obstacles.brute_force import capsule_hits
-from obstacles.occupancy import map_from_decomposition
-
-# a known weak spot, xfailed only in its diagnosed form (no contact, within 5 m of the
-# target at the end): any other failure of the mission fails the test
-FOREST_ENDGAME = (
-    "forest_fast: the vehicle reaches the glade (within 3-5 m of the circling target "
-    "for 20 s) but the guard's stop capsule (v_max / max_accel = 1.9 s of flight) past "
-    "the target meets the trunks round the glade: it brakes at v_min beside a trunk "
-    "until max_time (docs/spec/guidance-math.md §14; the guard's endgame, not the plan)")
-PLANNED = ("narrow_gap", "u_trap", "window", "maze_two_floor", "urban_canyon",
-           "forest_fast", "wall_gap16")
-
-
-@pytest.mark.parametrize("name", PLANNED)
-def test_planned_mission_is_intercepted_without_contact(name: str) -> None:
-    mission = load_mission(MISSIONS / "obstacles" / f"{name}.yaml")
-    assert mission.map is not None and mission.map.planner.enabled
-    occ = occupancy_for(mission)
-    res = simulate(mission, occupancy=occ)
-    run = res.vehicles[0]
-    if (name == "forest_fast" and not run.intercepted and run.collisions == 0
-            and run.miss_distance_m < 5.0):
-        pytest.xfail(FOREST_ENDGAME)
-    assert run.intercepted and run.collisions == 0, (name, run.summary())
-    assert run.nav_modes.get("path", 0) > 0 and run.plans > 0, run.summary()
-    boxes = map_from_decomposition(occ.decomposition, "brute_force").occupied_boxes
-    r = mission.vehicles[0].radius_m + mission.map.safety_margin_m
-    Ts = mission.sample_time_s
-    touching = [s.t_s for s in run.steps if s.guard_action not in ("trapped", "escape")
-                and capsule_hits(s.p_V, s.p_V + Ts * s.v_setpoint, r, boxes)]
-    assert touching == [], (name, touching[:5])
 
 
 def _without_planner(name: str):
