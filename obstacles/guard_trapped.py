@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from guidance.limits import FlightState, RateLimits, apply_limits
+from obstacles.guard_prefilter import FREE, HIT, UNSURE, fan_capsules, norm_rows
 
 
 def kept_in(guard: Any, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightState,
@@ -43,15 +44,33 @@ def kept_in(guard: Any, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightState,
     speed = max(brake.v_m_s, 1e-9)
     dirs = np.vstack([np.eye(3), -np.eye(3), guard._sphere])
     turned = [apply_limits(prev, speed * u, limits, Ts)[0] for u in dirs]
-    for f in [brake, *sorted(turned, key=lambda f: -float(f.velocity @ u_prop))]:
+    cands = [brake, *sorted(turned, key=lambda f: -float(f.velocity @ u_prop))]
+    sure = _classified(guard, p, v_flown, cands, extra_stop_s)
+    for f, st in zip(cands, sure, strict=True):
         if time.perf_counter() > deadline:
             break  # out of time: uncertified
-        if free(f):
+        if st != HIT and depth(f) >= here and (st == FREE or free(f)):
             return f, True
     if depth(brake) >= here:
         return brake, False
     best = max(turned, key=depth)
     return (best if depth(best) > depth(brake) else brake), False
+
+
+def _classified(guard: Any, p: np.ndarray, v_flown: np.ndarray, cands: list[FlightState],
+                extra_stop_s: float) -> list[int]:
+    """The prefilter's FREE / HIT / UNSURE for each brake candidate checked from now
+    (``Ts`` 0, no ray ahead): the same answers as the scalar check, in one bulk call
+    (all UNSURE without a prefilter, or with too many boxes near)."""
+    pf, cfg = guard.prefilter, guard.config
+    if pf is None:
+        return [UNSURE] * len(cands)
+    V = np.array([f.velocity for f in cands])
+    T = guard.stop_times_s(np.maximum(norm_rows(V), float(np.linalg.norm(v_flown))),
+                           extra_stop_s)
+    got = pf.classify(p, fan_capsules(V, v_flown, T, 0.0, cfg.radius_m,
+                                      cfg.detection_range_m, cfg.lagged))
+    return [UNSURE] * len(cands) if got is None else [int(x) for x in got]
 
 
 def best_escape(guard: Any, cands: list[FlightState], p_m: np.ndarray,
