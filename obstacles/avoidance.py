@@ -197,6 +197,11 @@ class Guard:
         cfg = self.config
         return cfg.brake.stop_times_s(speed_m_s) + cfg.stop_time_s + extra_stop_s
 
+    def flown_speed(self, v_flown: np.ndarray) -> float:
+        """The flown speed the stop time must cover: ``|v_flown|`` where the vehicle
+        lags its setpoints, else 0 (it flies the new setpoint at once)."""
+        return float(np.linalg.norm(v_flown)) if self.config.lagged else 0.0
+
     def step_is_free(self, p_m: np.ndarray, v_flown: np.ndarray, v_sp: np.ndarray,
                      Ts: float, ahead_s: float = 0.0, extra_stop_s: float = 0.0) -> bool:
         """Is the swept volume of one step and the stop margin after it free, and the
@@ -204,13 +209,13 @@ class Guard:
 
         Ideal vehicle: one capsule along ``v_sp``. Lagged vehicle: the path while the
         setpoint is held for ``T = Ts + stop time`` (:meth:`stop_time_s` at the faster
-        of ``v_sp`` and ``v_flown``) lies in the triangle ``p + a v_sp + b v_flown``
-        (``a, b >= 0``, ``a + b <= T``), covered by a fan of inflated capsules (module
-        notes); then the ray along ``v_sp``."""
+        of ``v_sp`` and ``v_flown``, :meth:`flown_speed`) lies in the triangle
+        ``p + a v_sp + b v_flown`` (``a, b >= 0``, ``a + b <= T``), covered by a fan of
+        inflated capsules (module notes); then the ray along ``v_sp``."""
         cfg, occ = self.config, self.map
         r = cfg.radius_m
         speed = float(np.linalg.norm(v_sp))
-        T = Ts + self.stop_time_s(max(speed, float(np.linalg.norm(v_flown))), extra_stop_s)
+        T = Ts + self.stop_time_s(max(speed, self.flown_speed(v_flown)), extra_stop_s)
         reach_s = T + ahead_s
         if speed * reach_s > cfg.detection_range_m:
             reach_s = max(T, cfg.detection_range_m / speed)

@@ -88,7 +88,7 @@ def search_bulk(guard: Any, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightSt
         if 0 < budget < K and grp[budget - 1] == grp[budget]:
             resolve(budget)
     pf = guard.prefilter  # T per candidate, at the faster of it and the flown velocity
-    T = Ts + guard.stop_times_s(np.maximum(norm_rows(V), float(np.linalg.norm(v_flown))),
+    T = Ts + guard.stop_times_s(np.maximum(norm_rows(V), guard.flown_speed(v_flown)),
                                 extra_stop_s)
     # the last step walked past the first chunk (at a trap): classify whole tiers at once
     chunks = CHUNKS if pf.last_reach < CHUNKS[0] else ()

@@ -30,8 +30,7 @@ def kept_in(guard: Any, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightState,
     down crept under the floor, and one heading at the fence into it (the fence action
     ended the run). The free checks stop at ``deadline``."""
     p = np.asarray(p_m, dtype=float)
-    T = Ts + guard.stop_time_s(max(brake.v_m_s, float(np.linalg.norm(v_flown))),
-                               extra_stop_s)
+    T = Ts + guard.stop_time_s(max(brake.v_m_s, guard.flown_speed(v_flown)), extra_stop_s)
     here = min(guard.keep_in_depth(p), 0.0)
 
     def depth(fs: FlightState) -> float:
@@ -66,8 +65,7 @@ def _classified(guard: Any, p: np.ndarray, v_flown: np.ndarray, cands: list[Flig
     if pf is None:
         return [UNSURE] * len(cands)
     V = np.array([f.velocity for f in cands])
-    T = guard.stop_times_s(np.maximum(norm_rows(V), float(np.linalg.norm(v_flown))),
-                           extra_stop_s)
+    T = guard.stop_times_s(np.maximum(norm_rows(V), guard.flown_speed(v_flown)), extra_stop_s)
     got = pf.classify(p, fan_capsules(V, v_flown, T, 0.0, cfg.radius_m,
                                       cfg.detection_range_m, cfg.lagged))
     return [UNSURE] * len(cands) if got is None else [int(x) for x in got]

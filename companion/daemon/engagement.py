@@ -363,6 +363,7 @@ class EngagementLoop:
             "t": inp.t_s, "k": step.k, "mode": self.vehicle.status.mode,
             "phase": self.sup.phase, "p_V": inp.p_enu_m, "v_V": inp.sample.v_enu_m_s,
             "target_meas": inp.target.p_enu_m, "target_est": est.p_m, "target_v": est.v_m_s,
+            "target_a": est.a_m_s2,
             "rho": step.rho, "xi_L": step.xi_L, "vartheta_L": step.vartheta_L,
             "v_cmd": step.v_cmd, "v_setpoint": step.v_setpoint,
             "limited": [step.limited.speed, step.limited.M1, step.limited.M2],

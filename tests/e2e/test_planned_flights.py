@@ -55,13 +55,16 @@ def test_the_flight_log_records_the_mode_and_every_plan(tmp_path):
     assert all(x["plan_status"] in (None, *(str(s) for s in PlanStatus)) for x in steps)
     assert plans and all(len(p["waypoints"]) >= 2 for p in plans if p["status"] == "ok")
     assert len(plans) <= report.summary()["vehicles"][0]["planner"]["plans"]
-    # each plan's goal is on the target's predicted track: within its speed times the
-    # plan's time to go (and a little for the turn it may make) of where it was then
+    # each plan's goal is on the target's predicted track (constant acceleration for a
+    # while, companion/navigation/planning.py): within |v| t + |a| t^2 / 2 of where the
+    # estimate was then, t the plan's time to go (and a little for the turn it may make)
     for p in plans:
         if p["status"] != "ok":
             continue
         step = min(steps, key=lambda x: abs(x["t"] - p["t_s"]))
-        reach = float(np.linalg.norm(step["target_v"])) * p["t_go_s"] + 3.0
+        t = p["t_go_s"]
+        reach = (float(np.linalg.norm(step["target_v"])) * t
+                 + 0.5 * float(np.linalg.norm(step["target_a"])) * t * t + 3.0)
         off = float(np.linalg.norm(np.subtract(p["goal"], step["target_est"])))
         assert off <= reach, (p["t_s"], p["goal"], step["target_est"], reach)
     modes = lines[-1]["summary"]["vehicles"][0]["nav_modes"]

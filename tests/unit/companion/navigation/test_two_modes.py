@@ -17,6 +17,7 @@ from companion.navigation.step import NavParams, build_law, nav_step
 from estimation.target_estimate import TargetEstimate
 from guidance.limits import FlightState, RateLimits
 from obstacles.avoidance import Guard, GuardAction, GuardConfig
+from obstacles.braking import BrakeModel
 from obstacles.brute_force import capsule_hits
 from obstacles.occupancy import build_map
 from obstacles.planner import Plan, PlanStatus
@@ -158,19 +159,28 @@ def test_without_a_planner_the_step_is_todays() -> None:
     np.testing.assert_array_equal(a.v_setpoint, b.v_setpoint)
 
 
-def test_path_following_slows_where_the_guards_ray_is_blocked() -> None:
-    """With turn rates bounded the guard wants the ray of a quarter turn ahead free
-    (obstacles/avoidance.py ``ahead_s``); a PATH command whose ray meets the wall
-    beyond the look-ahead point is halved until it does not (here once: 12 m/s for
-    0.1 + pi/2 s reaches the wall, 6 m/s does not)."""
+def test_path_following_slows_where_its_stop_would_meet_the_wall() -> None:
+    """The guard's ray ahead ends at the point the step heads for (the look-ahead
+    point, obstacles/avoidance.py ``ahead_s``), so a PATH command toward the plan's
+    turn keeps its speed although the wall is just beyond; it is halved where its own
+    stop would reach the wall (obstacles/braking.py: 2 m/s^2 stops 12 m/s in 36 m, the
+    wall is 17.5 m ahead; 6 m/s in 9 m)."""
     limits = RateLimits(v_min_m_s=0.5, v_max_m_s=SPEED, M1_rad_s=1.0, M2_rad_s=1.0)
-    params = NavParams(law=build_law(GuidanceSpec()), limits=limits, speed_m_s=SPEED,
-                       Ts=TS, guard=Guard(WALL, GuardConfig(radius_m=R,
-                                                            detection_range_m=30.0)),
-                       planning=RULE)
     plan = _plan([[10, 0, 30], [24, 0, 30], [24, 30, 30], [60, 30, 30]])
     p = np.array([10.0, 0.0, 30.0])
-    s = nav_step(0, 0.0, p, FLIGHT, _target([60.0, 0.0, 30.0]), params, plan=plan)
+
+    def step(brake: BrakeModel):
+        # no lag fan: the speed is the command's at once (eq 3), the stop after it
+        guard = Guard(WALL, GuardConfig(radius_m=R, detection_range_m=30.0, brake=brake))
+        params = NavParams(law=build_law(GuidanceSpec()), limits=limits, speed_m_s=SPEED,
+                           Ts=TS, guard=guard, planning=RULE)
+        return nav_step(0, 0.0, p, FLIGHT, _target([60.0, 0.0, 30.0]), params, plan=plan)
+
+    s = step(BrakeModel())  # stops at once: the step and the look-ahead point only
+    assert s.nav_mode == NavMode.PATH
+    np.testing.assert_allclose(s.v_cmd, [SPEED, 0.0, 0.0], atol=1e-9)
+    assert s.guard_action == GuardAction.CLEAR
+    s = step(BrakeModel(0.0, 2.0, 0.5, TS))
     assert s.nav_mode == NavMode.PATH
     np.testing.assert_allclose(s.v_cmd, [SPEED / 2, 0.0, 0.0], atol=1e-9)
     assert s.guard_action == GuardAction.CLEAR  # the slower command is taken as it is
