@@ -62,7 +62,7 @@ from guidance.limits import (
     at_standstill,
 )
 from obstacles.braking import BrakeModel
-from obstacles.guard_prefilter import MAX_FAN, GuardPrefilter
+from obstacles.guard_prefilter import MAX_FAN, GuardPrefilter, norm_rows
 from obstacles.guard_search import search_bulk
 from obstacles.guard_trapped import best_escape, kept_in
 from obstacles.occupancy import OccupancyMap
@@ -201,6 +201,13 @@ class Guard:
         """The flown speed the stop time must cover: ``|v_flown|`` where the vehicle
         lags its setpoints, else 0 (it flies the new setpoint at once)."""
         return float(np.linalg.norm(v_flown)) if self.config.lagged else 0.0
+
+    def check_times_s(self, V: np.ndarray, v_flown: np.ndarray, Ts: float,
+                      extra_stop_s: float = 0.0) -> np.ndarray:
+        """Each row of ``V``'s ``T`` of :meth:`step_is_free` (``Ts`` + the stop time at
+        the faster of it and the flown velocity), the same floats, for the bulk checks."""
+        speed = np.maximum(norm_rows(V), self.flown_speed(v_flown))
+        return Ts + self.stop_times_s(speed, extra_stop_s)
 
     def step_is_free(self, p_m: np.ndarray, v_flown: np.ndarray, v_sp: np.ndarray,
                      Ts: float, ahead_s: float = 0.0, extra_stop_s: float = 0.0) -> bool:
@@ -389,7 +396,8 @@ def guard_step(guard: Guard, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightS
              else ((0.0, SAFE_CHECKS),))
     args = (p_m, v_flown, prev, proposed, limits, Ts, toward, u_prop, tiers, extra_stop_s,
             deadline)
-    best, brake, checked = _searched(guard, args)
+    found = None if guard.prefilter is None else search_prefiltered(guard, *args)
+    best, brake, checked = _search(guard, *args) if found is None else found
     if best is brake:
         return GuardDecision(brake, GuardAction.BRAKE, checked)
     if best is not None:
@@ -405,14 +413,6 @@ def _brake(guard: Guard, args: tuple[Any, ...], checked: int) -> GuardDecision:
     flight, certified = kept_in(guard, *args)
     return GuardDecision(flight, GuardAction.BRAKE if certified else GuardAction.TRAPPED,
                          checked)
-
-
-def _searched(guard: Guard, args: tuple[Any, ...]
-              ) -> tuple[FlightState | None, FlightState, int]:
-    """:func:`search_prefiltered` when the prefilter is on and takes the step, else
-    :func:`_search`: ``(best or None, brake, checked)``."""
-    found = None if guard.prefilter is None else search_prefiltered(guard, *args)
-    return _search(guard, *args) if found is None else found
 
 
 def _rank_key(guard: Guard, toward: np.ndarray, u_prop: np.ndarray

@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 
 from guidance.limits import FlightState, RateLimits, apply_limits
-from obstacles.guard_prefilter import FREE, HIT, UNSURE, fan_capsules, norm_rows
+from obstacles.guard_prefilter import FREE, HIT, UNSURE, fan_capsules
 
-__all__ = ["CHUNKS", "TIE_REL", "search_bulk"]
+__all__ = ["CHUNKS", "TIE_REL", "classify", "search_bulk"]
 
 CHUNKS = (16,)  # candidates classified per bulk call: [0, 16), then the rest of the tier
 TIE_REL = 1e-9  # batch scores this close (relative, floor 1) may be in either order
@@ -49,8 +49,11 @@ def _groups(score: np.ndarray, order: np.ndarray) -> list[int]:
     return np.concatenate([[0], np.cumsum(~tie)]).tolist()
 
 
-def _classify(guard: Any, p_m: np.ndarray, V: np.ndarray, v_flown: np.ndarray,
-              T: np.ndarray, look: float) -> np.ndarray | None:
+def classify(guard: Any, p_m: np.ndarray, V: np.ndarray, v_flown: np.ndarray,
+             T: np.ndarray, look: float) -> np.ndarray | None:
+    """The prefilter's FREE / HIT / UNSURE for setpoints ``V`` checked over ``T`` (per
+    row) and ``look`` more, as :meth:`Guard.step_is_free` would check them one by one;
+    None when too many boxes are near."""
     cfg = guard.config
     return guard.prefilter.classify(p_m, fan_capsules(V, v_flown, T, look, cfg.radius_m,
                                                       cfg.detection_range_m, cfg.lagged))
@@ -87,9 +90,7 @@ def search_bulk(guard: Any, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightSt
     for _, budget in tiers:  # a group across a budget decides who is inside it
         if 0 < budget < K and grp[budget - 1] == grp[budget]:
             resolve(budget)
-    pf = guard.prefilter  # T per candidate, at the faster of it and the flown velocity
-    T = Ts + guard.stop_times_s(np.maximum(norm_rows(V), guard.flown_speed(v_flown)),
-                                extra_stop_s)
+    pf, T = guard.prefilter, guard.check_times_s(V, v_flown, Ts, extra_stop_s)
     # the last step walked past the first chunk (at a trap): classify whole tiers at once
     chunks = CHUNKS if pf.last_reach < CHUNKS[0] else ()
     best, checked = None, 1
@@ -110,7 +111,7 @@ def search_bulk(guard: Any, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightSt
             i = order[pos]
             if st[i] == _UNSEEN:  # classify the chunk from here
                 ids = order[pos:min(n, next((c for c in chunks if c > pos), n))]
-                got = _classify(guard, p_m, V[ids], v_flown, T[ids], look)
+                got = classify(guard, p_m, V[ids], v_flown, T[ids], look)
                 if got is None and tier == 0 and pos == 0:
                     return None
                 st[ids] = UNSURE if got is None else got

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 
 from guidance.limits import FlightState, RateLimits, apply_limits
-from obstacles.guard_prefilter import FREE, HIT, UNSURE, fan_capsules, norm_rows
+from obstacles.guard_prefilter import FREE, HIT, UNSURE
+from obstacles.guard_search import classify
 
 
 def kept_in(guard: Any, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightState,
@@ -37,8 +38,7 @@ def kept_in(guard: Any, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightState,
         return float(guard.keep_in_depth(p + fs.velocity * T))
 
     def free(fs: FlightState) -> bool:  # it brakes from now: no step before its stop
-        return depth(fs) >= here and bool(guard.step_is_free(p, v_flown, fs.velocity, 0.0,
-                                                             0.0, extra_stop_s))
+        return bool(guard.step_is_free(p, v_flown, fs.velocity, 0.0, 0.0, extra_stop_s))
 
     speed = max(brake.v_m_s, 1e-9)
     dirs = np.vstack([np.eye(3), -np.eye(3), guard._sphere])
@@ -58,16 +58,13 @@ def kept_in(guard: Any, p_m: np.ndarray, v_flown: np.ndarray, prev: FlightState,
 
 def _classified(guard: Any, p: np.ndarray, v_flown: np.ndarray, cands: list[FlightState],
                 extra_stop_s: float) -> list[int]:
-    """The prefilter's FREE / HIT / UNSURE for each brake candidate checked from now
-    (``Ts`` 0, no ray ahead): the same answers as the scalar check, in one bulk call
-    (all UNSURE without a prefilter, or with too many boxes near)."""
-    pf, cfg = guard.prefilter, guard.config
-    if pf is None:
+    """The bulk classification of the brake candidates checked from now (``Ts`` 0, no
+    ray ahead); all UNSURE without a prefilter or with too many boxes near."""
+    if guard.prefilter is None:
         return [UNSURE] * len(cands)
     V = np.array([f.velocity for f in cands])
-    T = guard.stop_times_s(np.maximum(norm_rows(V), guard.flown_speed(v_flown)), extra_stop_s)
-    got = pf.classify(p, fan_capsules(V, v_flown, T, 0.0, cfg.radius_m,
-                                      cfg.detection_range_m, cfg.lagged))
+    got = classify(guard, p, V, v_flown, guard.check_times_s(V, v_flown, 0.0, extra_stop_s),
+                   0.0)
     return [UNSURE] * len(cands) if got is None else [int(x) for x in got]
 
 
